@@ -39,20 +39,28 @@ HANG_S = 120.0
 pytestmark = pytest.mark.slow
 
 OBSERVER = textwrap.dedent("""
-    # host B: logs (wall time, event) of the controller's commands and the monitor's warning as JSON lines
+    # logs (wall time, event) as JSON lines: the controller's commands, the monitor's warning, and the
+    # plant's and the controller's /diagnostics counters (runs on either host)
     import json, sys, time
     import numpy as np
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticStatus
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.executors import ExternalShutdownException
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
     out = open(sys.argv[1], "w", buffering=1)
     def log(kind, **kw):
         out.write(json.dumps({"t": time.time(), "kind": kind, **kw}) + "\\n")
+    def on_diag(m):
+        for s in m.status:
+            kv = {v.key: v.value for v in s.values}
+            if s.name == "/panel/plant" and "stale_command_periods" in kv:
+                log("plant", stale_periods=int(kv["stale_command_periods"]), message=s.message)
+            elif s.name == "/panel/controller" and "states_accepted" in kv:
+                log("controller", message=s.message, level=int(s.level[0]))
     try:
         with rclpy.init():
-            node = rclpy.create_node("observer_b", namespace="/panel")
+            node = rclpy.create_node(sys.argv[2], namespace="/panel")
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
             node.create_subscription(Float64MultiArray, "piezo_command",
@@ -60,12 +68,12 @@ OBSERVER = textwrap.dedent("""
                                                    echo=len(m.layout.dim) > 1), 100)
             node.create_subscription(DiagnosticStatus, "monitor/warning",
                                      lambda m: log("warning", level=int(m.level[0]), message=m.message), latched)
+            node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
             log("ready")
             rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
 """)
-
 
 def _have_privileges() -> bool:
     if os.geteuid() != 0 or not shutil.which("ip") or not shutil.which("nsenter"):
@@ -156,26 +164,33 @@ def stop(procs: list[subprocess.Popen]) -> list[int | None]:
 @pytest.mark.skipif(not _have_privileges(), reason="needs root in a private network namespace (unshare -n)")
 def test_link_cut_between_plant_and_monitor_controller_fails_safe_and_recovers(tmp_path: Path) -> None:
     with two_hosts() as b_pid:
-        logs = {k: tmp_path / f"{k}.log" for k in ("plant", "controller", "monitor", "observer")}
-        events = tmp_path / "observer.jsonl"
+        logs = {k: tmp_path / f"{k}.log" for k in ("plant", "controller", "monitor", "observer_a", "observer_b")}
+        events = {h: tmp_path / f"observer_{h}.jsonl" for h in "ab"}
         obs_py = tmp_path / "observer.py"
         obs_py.write_text(OBSERVER)
         plant = start("plant", logs["plant"], B_IP, None, "-p", "lambda:=300.0")
         ctl = start("controller", logs["controller"], A_IP, b_pid, "-p", "predict_boundary:=false")
-        mon = start("monitor", logs["monitor"], A_IP, b_pid)
-        obs = subprocess.Popen(["nsenter", "-t", str(b_pid), "-n", sys.executable, str(obs_py), str(events)],
-                               cwd=REPO, env=env_for(A_IP), stdout=logs["observer"].open("w"), stderr=subprocess.STDOUT)
-        procs = [plant, ctl, mon, obs]
+        # the link is under test, not the estimation: the model estimator alone keeps the monitor light (on a
+        # loaded 2-core machine the data estimator's 2 kHz identification can lag, which is STALE too)
+        mon = start("monitor", logs["monitor"], A_IP, b_pid, "-p", "data.enabled:=false")
+        obs_a = subprocess.Popen([sys.executable, str(obs_py), str(events["a"]), "observer_a"], cwd=REPO,
+                                 env=env_for(B_IP), stdout=logs["observer_a"].open("w"), stderr=subprocess.STDOUT)
+        obs_b = subprocess.Popen(["nsenter", "-t", str(b_pid), "-n", sys.executable, str(obs_py), str(events["b"]),
+                                  "observer_b"], cwd=REPO, env=env_for(A_IP), stdout=logs["observer_b"].open("w"),
+                                 stderr=subprocess.STDOUT)
+        procs = [plant, ctl, mon, obs_a, obs_b]
         all_logs = list(logs.values())
         try:
-            def obs_events() -> list[dict]:
-                return [json.loads(x) for x in events.read_text().splitlines()] if events.exists() else []
+            def obs_events(host: str = "b") -> list[dict]:
+                path = events[host]
+                return [json.loads(x) for x in path.read_text().splitlines()] if path.exists() else []
 
             # 1. closed loop across the link: the controller answers the plant's states, the monitor estimates
             wait_until(lambda: any(e["kind"] == "command" and e["echo"] and not e["zero"] for e in obs_events()),
                        HANG_S, "controller answering states over the link", procs, all_logs)
-            wait_until(lambda: any(e["kind"] == "warning" for e in obs_events()), HANG_S,
-                       "monitor warning level over the link", procs, all_logs)
+            wait_until(lambda: log_events(logs["monitor"], "model estimator: closed loop")
+                       and (w := [e for e in obs_events() if e["kind"] == "warning"]) and w[-1]["level"] != 3,
+                       HANG_S, "monitor following the closed loop, not STALE", procs, all_logs)
             time.sleep(2.0)
             # 2. cut the link for 2 s
             t_down = time.time()
@@ -187,31 +202,41 @@ def test_link_cut_between_plant_and_monitor_controller_fails_safe_and_recovers(t
                        and any(t > t_up for t in log_events(logs["controller"], "state resumed"))
                        and any(t > t_up for t in log_events(logs["monitor"], "state resumed")),
                        HANG_S, "recovery after the link returned", procs, all_logs)
-            time.sleep(1.0)
+            time.sleep(2.5)  # two more /diagnostics periods
         finally:
             rcs = stop(procs)
-        ev = obs_events()
+        ev, ev_a = obs_events("b"), obs_events("a")
 
     # during the cut: each side failed safe and said so
-    ctl_stale = [t for t in log_events(logs["controller"], "state_stale") if t_down < t < t_up]
+    # (from /diagnostics, not the log: the log throttles repeated warnings to one a second)
+    ctl_stale = [e["t"] for e in ev if e["kind"] == "controller" and "state stale" in e["message"]
+                 and t_down < e["t"] < t_up + 0.5]
     assert ctl_stale, "controller did not report stale state"
     zeros = [e for e in ev if e["kind"] == "command" and e["zero"] and not e["echo"] and t_down < e["t"] < t_up]
     assert zeros, "controller did not publish 0 V during the cut"
-    plant_stale = [t for t in log_events(logs["plant"], "command_stale") if t_down < t < t_up + 0.5]
-    assert plant_stale, "plant did not zero the command after command_timeout"
-    stale_warn = [e for e in ev if e["kind"] == "warning" and e["level"] == 3 and t_down < e["t"] < t_up + 0.5]
+    # the plant's cumulative count of periods at 0 V (command older than command_timeout), from its
+    # /diagnostics on host A: it grows by most of the 2 s cut (4000 periods of 0.5 ms)
+    plant_diag = [e for e in ev_a if e["kind"] == "plant"]
+    before = max((e["stale_periods"] for e in plant_diag if e["t"] <= t_down), default=0)
+    after = min((e["stale_periods"] for e in plant_diag if e["t"] >= t_up + 1.2), default=0)
+    assert after - before >= 0.5 * CUT_S / 5e-4, ("plant did not zero the command during the cut", before, after)
+    plant_stale = [e["t"] for e in plant_diag if t_down < e["t"] < t_up and "command stale" in e["message"]]
+    stale_warn = [e for e in ev if e["kind"] == "warning" and e["level"] == 3 and "no state" in e["message"]
+                  and t_down < e["t"] < t_up + 0.5]
     assert stale_warn, "monitor did not report STALE"
     # after: all recovered by themselves
     assert any(e["kind"] == "command" and e["echo"] and not e["zero"] and e["t"] > t_up for e in ev)
     assert any(e["kind"] == "warning" and e["level"] != 3 and e["t"] > t_up for e in ev), "monitor stayed STALE"
-    assert rcs == [0, 0, 0, 0], (rcs, [p.read_text()[-800:] for p in all_logs])
+    assert rcs == [0, 0, 0, 0, 0], (rcs, [p.read_text()[-800:] for p in all_logs])
     rec = {
         "plant commands resumed": min(t for t in log_events(logs["plant"], "commands resumed") if t > t_up) - t_up,
         "controller state resumed": min(t for t in log_events(logs["controller"], "state resumed") if t > t_up) - t_up,
         "monitor out of STALE": min(e["t"] for e in ev if e["kind"] == "warning" and e["level"] != 3
                                     and e["t"] > t_up) - t_up,
         "controller 0 V after cut": min(e["t"] for e in zeros) - t_down,
-        "plant command timeout after cut": min(plant_stale) - t_down,
+        "controller reports stale state after cut": min(ctl_stale) - t_down,
+        "plant reports command stale after cut": (min(plant_stale) - t_down) if plant_stale else float("nan"),
+        "plant periods at 0 V during the cut": float(after - before),
         "monitor STALE after cut": min(e["t"] for e in stale_warn) - t_down,
     }
-    print("\ntwo hosts, link cut for 2 s:", ", ".join(f"{k} {v:.3f} s" for k, v in rec.items()))
+    print("\ntwo hosts, link cut for 2 s:", ", ".join(f"{k} {v:.3f}" for k, v in rec.items()))

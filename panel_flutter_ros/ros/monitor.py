@@ -367,15 +367,20 @@ class MonitorNode(Node):
         if last is not None and now - last > timeout:
             reason = f"no state for more than {timeout:g} s: the monitor cannot judge the panel"
         elif lag > timeout:
-            reason = (f"processing lags {lag:.1f} s behind the state stream (overloaded): the level would describe "
-                      "the past")
+            reason = (f"processing lags more than {timeout:g} s behind the state stream (overloaded): the level "
+                      "would describe the past")
         else:
             reason = ""
         with self._warn_lock:
             stale = bool(reason)
-            if stale == self._stale:
+            if stale == self._stale and reason == self._stale_reason:
                 return
+            changed_cause = stale and self._stale
             self._stale, self._stale_reason = stale, reason
+            if changed_cause:  # still STALE, for another reason: say so
+                self.get_logger().warning(f"monitor/warning STALE: {reason}")
+                self._publish_warning_locked()
+                return
             if stale:
                 self.get_logger().warning(f"monitor/warning STALE: {reason}")
             else:

@@ -337,7 +337,9 @@ class CommandSchedule:
                 if k == len(self._published) or self._published[k] != echo_ns:
                     self.stats.rejected += 1
                     newest = self._published[-1] if self._published else None
-                    when = "from the future" if newest is None or echo_ns > newest else "not a published state"
+                    when = ("from the future" if newest is None or echo_ns > newest
+                            else "older than the states the plant remembers (a very late answer)" if k == 0
+                            else "not a published state")
                     return (f"echoed state stamp {echo_ns} ns is {when} (newest published "
                             f"{'none' if newest is None else newest} ns): command ignored")
             self.stats.received += 1
