@@ -13,6 +13,12 @@ Arguments:
                  when the plant runs with real_time_factor != 1)
   controller     false: do not start the controller
   log_level      ROS log level of the nodes (info)
+
+Each node runs in its SROS2 enclave /panel_flutter_ros/<node> (config/sros2/policy.xml): with
+ROS_SECURITY_KEYSTORE, ROS_SECURITY_ENABLE=true and ROS_SECURITY_STRATEGY=Enforce on a ROS 2
+installation whose DDS has security, the middleware enforces who may publish what
+(docs/safety.md). Protections (command_timeout, divergence_limit, lambda_max, thresholds ...)
+are read-only at run time: set them here, in the params_file.
 """
 
 from launch import LaunchDescription  # noqa: I001 (launch/ in the repository is not this package)
@@ -51,7 +57,8 @@ def generate_launch_description() -> LaunchDescription:
             name=executable,
             namespace=namespace,
             parameters=parameters,
-            arguments=["--ros-args", "--log-level", log_level],
+            # SROS2 enclave (config/sros2/policy.xml); ignored unless ROS_SECURITY_ENABLE=true
+            arguments=["--ros-args", "--log-level", log_level, "--enclave", f"/{PACKAGE}/{executable}"],
             output="screen",
             emulate_tty=True,
             condition=condition,

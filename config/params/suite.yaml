@@ -7,6 +7,8 @@
 # same file serves a second panel started with '-r __ns:=/wing2'. '/**' applies to every node.
 # Doubles need a decimal point (300.0, not 300): ROS parameters are typed.
 # `ros2 param describe /panel/plant <name>` prints each parameter's meaning, unit and range.
+# Protections marked (read-only) are fixed at start: set them here, a peer cannot change them at run
+# time (docs/safety.md).
 
 /**:
   ros__parameters:
@@ -18,12 +20,12 @@
   ros__parameters:
     lambda: 250.0             # dynamic-pressure parameter (about half the open-loop boundary 545)
     lambda_rate: 0.0          # ramp [1/s of sim time]; 0 = steady
-    lambda_max: 1000.0        # the ramp stops here
+    lambda_max: 1000.0        # (read-only) the ramp stops here; a larger lambda is rejected
     lambda_tolerance: 0.5     # lambda grid of the discretization during a ramp
     mach: 2.0
     speed_of_sound: 295.07    # [m/s], 11 km altitude
-    dt: 0.0001                # internal step [s] (exact zero-order-hold discretization)
-    publish_rate: 2000.0      # state rate [Hz]
+    dt: 0.0001                # (read-only) internal step [s] (exact zero-order-hold discretization)
+    publish_rate: 2000.0      # (read-only) state rate [Hz]
     pressure_rate: 100.0      # dynamic_pressure rate [Hz]
     publish_clock: true       # /clock with the simulation time
     clock_rate: 100.0         # [Hz]
@@ -34,9 +36,10 @@
     turbulence_cutoff: 400.0  # low-pass [Hz], below the 1 kHz Nyquist frequency of the state rate
     lock_step: false          # true: wait for the controller's answer to every state (deterministic)
     lock_step_timeout: 0.5    # [s] wall: re-publish an unanswered state
-    command_timeout: 0.05     # [s] sim: older command -> 0 V
-    divergence_limit: 0.01    # [m] max |w| before the simulation holds (ERROR)
-    actuators: all            # all | end | interior | '1,2,13' | '1-4 13-16' (must match the controller)
+    command_timeout: 0.05     # (read-only) [s] sim: older command (by receive time) -> 0 V
+    divergence_limit: 0.01    # (read-only) [m] max |w| before the simulation holds (ERROR)
+    actuators: all            # (read-only) all | end | interior | '1,2,13' | '1-4 13-16' (must match the controller)
+    command_source: controller  # (read-only) node(s) whose piezo_command is applied; others are reported
     impulse_magnitude: 0.01   # [N s] point impulse of ~/impulse
     impulse_x: 0.25           # impulse point, fraction of the length along the flow
     impulse_y: 0.25           # fraction of the width
@@ -52,15 +55,19 @@
                               # 0 = continuous-time design. Sampled-loop boundary 1229.5 (+125 %), 82 V peak
                               # after a 0.01 N s impulse (docs/control_study.md, sampled-data designs)
     weighting: identity       # identity | energy
-    actuators: all            # must match the plant
-    v_max: 200.0              # saturation [V]
-    state_timeout: 0.05       # [s] wall: no state -> 0 V
+    actuators: all            # (read-only) must match the plant
+    v_max: 200.0              # (read-only) saturation [V]
+    state_timeout: 0.05       # (read-only) [s] wall: no state -> 0 V
+    max_displacement: 0.1     # (read-only) [m] states beyond this scale are rejected (model/bounds.py)
+    state_source: plant       # (read-only) node(s) whose state is used
     predict_boundary: true    # compute the closed-loop boundary of each design (background)
 
 /**/monitor:
   ros__parameters:
     metric: mass              # mass | euclidean | translation
     angle_source: model       # estimator published on monitor/angle (both go to angle_model / angle_data)
+    # warning_source, thresholds, model/data enabled and update rates, lambda_max, max_displacement and
+    # stale_timeout are read-only: they make the warning
     warning_source: both      # monitor/warning = the worse of the estimators' levels
     warn_angle: 30.0          # [deg] WARN below (reached at ~74 % of the open-loop boundary)
     error_angle: 12.0         # [deg] ERROR below (~90 %)
@@ -68,6 +75,8 @@
     error_damping: -0.01      # ERROR while a mode's damping ratio is below this (growing mode)
     warn_margin: 0.25         # model estimator: WARN below this margin to the predicted boundary
     error_margin: 0.10        # model estimator: ERROR below this margin
+    lambda_max: 1000.0        # flight conditions above the plant's lambda_max are rejected as faults
+    stale_timeout: 1.0        # [s] no state (or processing that far behind) -> STALE
     follow_controller: true   # closed-loop model while controller/design reports an active gain
     model:
       update_rate: 20.0       # [Hz of sim time]
@@ -82,3 +91,4 @@
 /**/recorder:
   ros__parameters:
     output_dir: bags
+    history: keep_all         # lost fewest states under CPU load (bench/recording_qos.py)

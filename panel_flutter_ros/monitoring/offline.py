@@ -17,11 +17,14 @@ from typing import Any
 
 import numpy as np
 
+from ..analysis.flutter import default_lambda_max
 from ..interfaces.design import DesignSummary
 from ..interfaces.flight import FlightSample
 from ..interfaces.levels import Level
 from ..interfaces.state import LossCounter
+from ..model.bounds import state_bounds
 from ..model.panel import PanelModel
+from .inputs import flight_problem
 from .pipeline import MonitorPipeline, PipelineOutput, Update, WarningChange
 
 __all__ = ["EvaluationError", "RecordedRun", "align_stream", "compare_transitions", "evaluate_run", "state_losses"]
@@ -121,19 +124,27 @@ def run_pipeline(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
     out = PipelineOutput()
     pos = 0
     n = len(run.t_ns)
+    # the live monitor's input range checks: states beyond the physical bounds and impossible flight
+    # conditions never reach its pipeline
+    s = pipe.settings
+    bounds = state_bounds(model, float(s["max_displacement"]))
+    in_range = np.all(np.abs(run.X) <= bounds, axis=1) if n else np.zeros(0, bool)
+    lam_max = float(s["lambda_max"]) if float(s["lambda_max"]) > 0 else default_lambda_max(model)
 
     def feed_to(end: int) -> None:
         nonlocal pos
         while pos < end:
             e = min(end, pos + block)
-            pipe.feed(run.t_ns[pos:e], run.X[pos:e])
+            ok = in_range[pos:e]
+            pipe.feed(run.t_ns[pos:e][ok], run.X[pos:e][ok])
             pos = e
             out.extend(pipe.process())
 
     for at, kind, payload in run.events:
         feed_to(min(at, n))
         if kind == "flight":
-            pipe.add_flight(payload)
+            if flight_problem(model, payload.q_pa, lam_max) is None:
+                pipe.add_flight(payload)
         elif kind == "design":
             pipe.set_design(payload)
         elif kind == "restart":

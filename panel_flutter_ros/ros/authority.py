@@ -29,10 +29,11 @@ from __future__ import annotations
 
 import fnmatch
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.service_introspection import ServiceIntrospectionState
@@ -69,21 +70,71 @@ def _gid(data: Any) -> bytes:
         else data[:_GID_BYTES]
 
 
+class _HoldPen:
+    """Messages of publishers the graph cannot name yet, held per DDS participant in arrival order (one pen
+    per node, shared by its gates: the order across topics of one sender is kept — a replay's latched
+    design before its states), released by a timer once their nodes are known."""
+
+    def __init__(self, node: Node, refresh_s: float, grace_s: float, max_held: int):
+        self.grace_s, self.max_held = float(grace_s), int(max_held)
+        self.queues: dict[bytes, tuple[float, deque]] = {}  # participant -> (first seen, held messages)
+        node.create_timer(refresh_s, self.release, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    @staticmethod
+    def of(node: Node, refresh_s: float, grace_s: float, max_held: int) -> _HoldPen:
+        pen = getattr(node, "_panel_flutter_hold_pen", None)
+        if pen is None:
+            pen = _HoldPen(node, refresh_s, grace_s, max_held)
+            node._panel_flutter_hold_pen = pen  # type: ignore[attr-defined]
+        return pen
+
+    def hold(self, participant: bytes, entry: tuple) -> None:
+        _, queue = self.queues.setdefault(participant, (time.monotonic(), deque()))
+        queue.append(entry)
+        if len(queue) > self.max_held:
+            gate = queue.popleft()[0]
+            gate._reject(UNKNOWN)
+
+    def release(self) -> None:
+        now = time.monotonic()
+        for participant in list(self.queues):
+            first, queue = self.queues[participant]
+            refreshed: set[int] = set()
+            while queue:
+                gate, key, msg, info, deliver = queue[0]
+                if id(gate) not in refreshed:  # one fresh graph lookup per gate and round
+                    gate._last_lookup = -1e9
+                    refreshed.add(id(gate))
+                name = gate.name_of(key)
+                if name is None and now - first < self.grace_s:
+                    break  # keep the order: wait for this one
+                queue.popleft()
+                gate._decide(UNKNOWN if name is None else name, msg, info, deliver)
+            if not queue:
+                del self.queues[participant]
+
+    @property
+    def held(self) -> int:
+        return sum(len(q) for _, q in self.queues.values())
+
+
 class SourceGate:
     """Accepts messages of ``topic`` only from the nodes named by ``sources`` (see the module docstring).
 
-    :meth:`accept` takes the rclpy ``MessageInfo`` of a two-argument callback; publisher GIDs are
-    mapped to node names through the graph, looked up at most every ``refresh_s`` for an unknown
-    GID (a flood from one forger costs one lookup). A publisher's first message can arrive before
-    the graph knows its node (node names travel separately from DDS discovery): for a GID not seen
-    before the gate polls the graph for up to ``grace_s`` (each GID once, at most ``max_waits``
-    GIDs), so the first — possibly only, e.g. latched — message of an allowed node is not lost.
-    ``on_reject(publisher, count)`` is called for each rejected message (e.g. a /diagnostics event).
+    Publisher GIDs (from the rclpy ``MessageInfo`` of a two-argument callback) are mapped to node
+    names through the graph. A publisher's first messages can arrive before the graph knows its
+    node (node names travel separately from DDS discovery), so messages of a sender not identified
+    yet are *held* — per DDS participant, in arrival order across the node's checked topics, at most
+    ``max_held`` — and the graph is polled every ``refresh_s``: once the node is known they are
+    delivered (an allowed node loses nothing — the latched ``controller/design`` is one message) or
+    rejected; one still unknown after ``grace_s`` is rejected as ``<unknown publisher>``. Senders
+    already known are never delayed by an unknown one. Use it through :func:`subscribe_checked`.
+    ``on_reject(publisher, count)`` is called for rejected messages (e.g. a /diagnostics event).
     """
 
     def __init__(self, node: Node, topic: str, sources: str, *, what: str = "messages",
-                 on_reject: Callable[[str, int], None] | None = None, refresh_s: float = 0.2,
-                 grace_s: float = 0.5, max_waits: int = 32):
+                 on_reject: Callable[[str, int], None] | None = None, refresh_s: float = 0.05,
+                 grace_s: float = 5.0, max_held: int = 4000):
         self.node = node
         self.topic = node.resolve_topic_name(topic)
         self.what = what
@@ -97,9 +148,7 @@ class SourceGate:
         self.refresh_s = float(refresh_s)
         self._names: dict[bytes, str] = {}
         self._last_lookup = -1e9
-        self.grace_s = float(grace_s)
-        self.max_waits = int(max_waits)
-        self._waited: set[bytes] = set()
+        self._pen = None if self.any else _HoldPen.of(node, refresh_s, grace_s, max_held)
         self.accepted = 0
         self.rejected: Counter[str] = Counter()
 
@@ -109,56 +158,73 @@ class SourceGate:
     def allows(self, fqn: str) -> bool:
         return self.any or any(fnmatch.fnmatchcase(fqn, p) for p in self.allowed)
 
-    def publisher_of(self, info: Any) -> str:
-        """Fully qualified node name of the publisher of a message (``<unknown publisher>`` if not known yet)."""
-        gid = (info or {}).get("publisher_gid") if isinstance(info, dict) else None
+    @staticmethod
+    def key_of(info: Any) -> bytes | None:
+        gid = info.get("publisher_gid") if isinstance(info, dict) else None
         data = gid.get("data") if isinstance(gid, dict) else None
-        if not data:
+        return _gid(data) if data else None
+
+    def name_of(self, key: bytes | None) -> str | None:
+        """Fully qualified node name of a publisher GID, or None while the graph does not know it
+        (looked up at most every ``refresh_s``: a flood from one forger costs one lookup)."""
+        if key is None:
             return UNKNOWN
-        key = _gid(data)
         name = self._names.get(key)
-        if name is None and key not in self._waited and len(self._waited) < self.max_waits:
-            self._waited.add(key)
-            deadline = time.monotonic() + self.grace_s
-            while name is None and self.node.context.ok():
-                self._refresh()
-                name = self._names.get(key)
-                if name is not None or time.monotonic() >= deadline:
-                    break
-                time.sleep(0.01)
-            self._last_lookup = time.monotonic()
         if name is None:
             now = time.monotonic()
             if now - self._last_lookup >= self.refresh_s:
                 self._last_lookup = now
                 self._refresh()
                 name = self._names.get(key)
-        return UNKNOWN if name is None else name
+        return name
 
     def _refresh(self) -> None:
         try:
             infos = self.node.get_publishers_info_by_topic(self.topic)
         except Exception:  # graph query failed (shutting down): treat as unknown
             return
+        if len(self._names) > 4096:  # publishers come and go: keep the cache bounded
+            self._names.clear()
         for i in infos:
             if i.node_name and i.node_name != _GRAPH_UNKNOWN:
                 self._names[_gid(i.endpoint_gid)] = node_fqn(i.node_namespace, i.node_name)
-        if len(self._names) > 4096:  # publishers come and go: keep the cache bounded
-            self._names.clear()
 
-    def accept(self, info: Any) -> bool:
-        """True if the message with this MessageInfo comes from an allowed node; counts the rest."""
-        if self.any:
-            self.accepted += 1
-            return True
-        name = self.publisher_of(info)
-        if name != UNKNOWN and self.allows(name):
-            self.accepted += 1
-            return True
-        self.rejected[name] += 1
+    def _reject(self, name: str, n: int = 1) -> None:
+        self.rejected[name] += n
         if self.on_reject is not None:
             self.on_reject(name, self.rejected[name])
-        return False
+
+    def _decide(self, name: str, msg: Any, info: Any, deliver: Callable[[Any, Any], None]) -> None:
+        if name != UNKNOWN and self.allows(name):
+            self.accepted += 1
+            deliver(msg, info)
+        else:
+            self._reject(name)
+
+    def submit(self, msg: Any, info: Any, deliver: Callable[[Any, Any], None]) -> None:
+        """Deliver ``msg`` if it comes from an allowed node, hold it while its node is unknown, else reject it."""
+        if self.any:
+            self.accepted += 1
+            deliver(msg, info)
+            return
+        key = self.key_of(info)
+        if key is None:
+            self._reject(UNKNOWN)
+            return
+        participant = key[:12]  # the DDS GUID prefix: all writers of one process / context
+        pen = self._pen
+        if participant in pen.queues:  # behind that sender's held messages, whatever the topic
+            pen.hold(participant, (self, key, msg, info, deliver))
+            return
+        name = self.name_of(key)
+        if name is None:
+            pen.hold(participant, (self, key, msg, info, deliver))
+            return
+        self._decide(name, msg, info, deliver)
+
+    @property
+    def held(self) -> int:
+        return 0 if self._pen is None else self._pen.held
 
     @property
     def rejected_total(self) -> int:
@@ -174,38 +240,64 @@ class CallerLog:
 
     Service introspection (metadata only: no request contents) publishes an event per request
     with the client's GID; the client's response reader appears in the graph under the node that
-    made the client. ``describe(caller)`` returns the log text (default: ``'<service> called by <caller>'``).
+    made the client (a client just created may not be in the graph yet: retried for ``grace_s``,
+    then logged as ``<unknown caller>``). ``describe(caller)`` returns the log text (default:
+    ``'<service> called by <caller>'``).
     """
 
-    def __init__(self, node: Node, service: Any, *, describe: Callable[[str], str] | None = None):
+    def __init__(self, node: Node, service: Any, *, describe: Callable[[str], str] | None = None,
+                 grace_s: float = 2.0):
         self.node = node
         self.service = service
         self.name = service.service_name
         self.describe = describe or (lambda caller: f"{self.name} called by {caller}")
+        self.grace_s = float(grace_s)
         self.calls: list[str] = []
+        self._pending: deque[tuple[float, bytes]] = deque(maxlen=100)
         service.configure_introspection(node.get_clock(), _EVENT_QOS, ServiceIntrospectionState.METADATA)
         node.create_subscription(service.srv_type.Event, f"{self.name}/_service_event", self._on_event, _EVENT_QOS)
+        node.create_timer(0.1, self._retry, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def caller_of(self, client_gid: Iterable[int]) -> str:
+    def caller_of(self, client_gid: Iterable[int]) -> str | None:
+        """The calling node of a client GID, or None while the graph does not know it."""
         key = _gid(client_gid)
         try:
             infos = self.node.get_subscriptions_info_by_topic(f"rr{self.name}Reply", no_mangle=True)
         except Exception:
-            return UNKNOWN.replace("publisher", "caller")
+            return None
         for i in infos:
             if _gid(i.endpoint_gid) == key and i.node_name != _GRAPH_UNKNOWN:
                 return node_fqn(i.node_namespace, i.node_name)
-        return "<unknown caller>"
+        return None
+
+    def _log(self, caller: str) -> None:
+        self.calls.append(caller)
+        del self.calls[:-100]
+        self.node.get_logger().info(self.describe(caller))
 
     def _on_event(self, msg: Any) -> None:
         from service_msgs.msg import ServiceEventInfo
 
         if msg.info.event_type != ServiceEventInfo.REQUEST_RECEIVED:
             return
-        caller = self.caller_of(msg.info.client_gid)
-        self.calls.append(caller)
-        del self.calls[:-100]
-        self.node.get_logger().info(self.describe(caller))
+        key = _gid(msg.info.client_gid)
+        caller = self.caller_of(key)
+        if caller is None:
+            self._pending.append((time.monotonic(), key))
+        else:
+            self._log(caller)
+
+    def _retry(self) -> None:
+        now = time.monotonic()
+        for _ in range(len(self._pending)):
+            t, key = self._pending.popleft()
+            caller = self.caller_of(key)
+            if caller is not None:
+                self._log(caller)
+            elif now - t > self.grace_s:
+                self._log("<unknown caller>")
+            else:
+                self._pending.append((t, key))
 
 
 def audit_parameter_services(node: Node) -> list[CallerLog]:
@@ -220,13 +312,9 @@ def audit_parameter_services(node: Node) -> list[CallerLog]:
 
 def subscribe_checked(node: Node, msg_type: Any, topic: str, callback: Callable[[Any, Any], None], qos: Any,
                       gate: SourceGate) -> Any:
-    """``create_subscription`` whose ``callback(msg, info)`` runs only for messages ``gate`` accepts
-    (with ``info`` None and no check when the gate accepts any publisher: EventsExecutor-compatible)."""
+    """``create_subscription`` whose ``callback(msg, info)`` runs only for messages ``gate`` accepts, in
+    their order (see :class:`SourceGate`); with ``info`` None and no check when the gate accepts any
+    publisher (EventsExecutor-compatible)."""
     if gate.any:
         return node.create_subscription(msg_type, topic, lambda msg: callback(msg, None), qos)
-
-    def checked(msg: Any, info: Any) -> None:
-        if gate.accept(info):
-            callback(msg, info)
-
-    return node.create_subscription(msg_type, topic, checked, qos)
+    return node.create_subscription(msg_type, topic, lambda msg, info: gate.submit(msg, info, callback), qos)

@@ -13,8 +13,8 @@ Subscribes (relative names, default namespace ``/panel``): ``state`` (sensor_msg
   ``monitor/angle_model``, ``monitor/angle_data`` — each estimator;
 * ``monitor/warning`` diagnostic_msgs/DiagnosticStatus, latched, on every change of the combined
   level, the reason in ``message``; nothing before the first estimate (a restarted monitor does not
-  replace a latched WARN by an uninformed OK); STALE while no state arrives for ``stale_timeout`` or
-  while the processing lags that far behind the state stream (overload);
+  replace a latched WARN by an uninformed OK); STALE while no state arrives for ``stale_timeout``
+  (checked on a steady timer, independent of the processing);
 * ``/diagnostics``: input status (accepted / rejected messages by kind), one status per estimator
   (angle, frequencies, damping ratios, lambda, lambda_cr, margin, lead time, latency) and the warning.
 
@@ -142,6 +142,7 @@ class MonitorNode(Node):
         self._published_level: Level | None = None
         self._stale = False
         self._stale_reason = ""
+        self._lagging = False
         self._warn_lock = threading.RLock()  # the warning is published by the worker and the stale timer
         self.latency_ms = {k: deque(maxlen=2000) for k in ESTIMATORS}
         self.compute_ms: deque[float] = deque(maxlen=2000)
@@ -357,30 +358,27 @@ class MonitorNode(Node):
             self.get_logger().info(f"model estimator: {note}")
 
     def _check_stale(self) -> None:
-        """STALE when no state came for ``stale_timeout``, or when the worker lags that far behind the
-        state stream (an overloaded monitor's level would describe the past). Runs on a steady timer in
-        the executor (independent of the worker) and after every worker batch."""
+        """STALE when no state came for ``stale_timeout``. Runs on a steady timer in the executor (independent
+        of the worker) and after every worker batch. A worker lagging that far behind the state stream
+        (overload) is reported on /diagnostics (WARN, ``processing_lag_s``), not as STALE: a replay faster than
+        real time lags by design and its warnings must still come in order."""
         last = self._last_state_wall
         timeout = float(self.params["stale_timeout"])
         now = time.monotonic()
         lag = self._lag_s()
+        if lag > timeout and not self._lagging:
+            self._diag.event("processing_lag", f"processing lags {lag:.1f} s behind the state stream (overloaded): "
+                             "the published level describes the past", level=Level.WARN)
+        self._lagging = lag > timeout
         if last is not None and now - last > timeout:
             reason = f"no state for more than {timeout:g} s: the monitor cannot judge the panel"
-        elif lag > timeout:
-            reason = (f"processing lags more than {timeout:g} s behind the state stream (overloaded): the level "
-                      "would describe the past")
         else:
             reason = ""
         with self._warn_lock:
             stale = bool(reason)
-            if stale == self._stale and reason == self._stale_reason:
+            if stale == self._stale:
                 return
-            changed_cause = stale and self._stale
             self._stale, self._stale_reason = stale, reason
-            if changed_cause:  # still STALE, for another reason: say so
-                self.get_logger().warning(f"monitor/warning STALE: {reason}")
-                self._publish_warning_locked()
-                return
             if stale:
                 self.get_logger().warning(f"monitor/warning STALE: {reason}")
             else:
@@ -447,6 +445,9 @@ class MonitorNode(Node):
             self._diag.set_status(Level.OK, "waiting for state")
         elif now - last > timeout:
             self._diag.set_status(Level.STALE, f"no state for {now - last:.1f} s (stale)")
+        elif (lag := self._lag_s()) > timeout:
+            self._diag.set_status(Level.WARN, f"receiving state, but the processing lags {lag:.1f} s behind "
+                                  "(overloaded): the published level describes the past")
         else:
             self._diag.set_status(Level.OK, f"receiving state ({self._states} accepted, {self._reader.rejected} "
                                   "rejected)")
