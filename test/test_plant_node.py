@@ -355,8 +355,9 @@ def test_bad_and_stale_commands_reported_never_nan() -> None:
                      and probe.cmd_pub.get_subscription_count() >= 1, 20, "discovery")
             wait_for(lambda: len(probe.states) > 100, 20, "states")
             probe.cmd_pub.publish(make_command(np.ones(3)))
-            probe.cmd_pub.publish(make_command(np.full(16, np.nan)))
-            probe.cmd_pub.publish(make_command(np.r_[np.ones(15), np.inf]))
+            # a forger's NaN/inf (the suite's own builder refuses to make them)
+            probe.cmd_pub.publish(Float64MultiArray(data=[float("nan")] * 16))
+            probe.cmd_pub.publish(Float64MultiArray(data=[1.0] * 15 + [float("inf")]))
             wait_for(lambda: plant.sim.commands.stats.rejected >= 3, 10, "rejections")
 
             def diag_has(key: str, n: int) -> bool:

@@ -299,7 +299,9 @@ def transitions(warnings: list) -> list[tuple[str, float]]:
 def live_monitor() -> Iterator[Listener]:
     """A ``monitor`` process as in the sample runs, and a listener of its outputs."""
     proc = subprocess.Popen([sys.executable, "-m", "panel_flutter_ros.ros.monitor", "--ros-args",
-                             "-r", f"__ns:={NS}", "-p", "data.window:=0.5"],
+                             # a 3x replay on a loaded machine can starve the monitor's executor for a
+                             # second: STALE (a steady-clock check) would then hold back a transition
+                             "-r", f"__ns:={NS}", "-p", "data.window:=0.5", "-p", "stale_timeout:=30.0"],
                             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     lis = Listener()

@@ -254,21 +254,28 @@ class CallerLog:
         self.grace_s = float(grace_s)
         self.calls: list[str] = []
         self._pending: deque[tuple[float, bytes]] = deque(maxlen=100)
+        self._clients: dict[bytes, str] = {}  # client GIDs seen in the graph (a client may be gone by the event)
         service.configure_introspection(node.get_clock(), _EVENT_QOS, ServiceIntrospectionState.METADATA)
         node.create_subscription(service.srv_type.Event, f"{self.name}/_service_event", self._on_event, _EVENT_QOS)
         node.create_timer(0.1, self._retry, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def caller_of(self, client_gid: Iterable[int]) -> str | None:
-        """The calling node of a client GID, or None while the graph does not know it."""
-        key = _gid(client_gid)
+    def _refresh(self) -> None:
         try:
             infos = self.node.get_subscriptions_info_by_topic(f"rr{self.name}Reply", no_mangle=True)
         except Exception:
-            return None
+            return
+        if len(self._clients) > 1024:
+            self._clients.clear()
         for i in infos:
-            if _gid(i.endpoint_gid) == key and i.node_name != _GRAPH_UNKNOWN:
-                return node_fqn(i.node_namespace, i.node_name)
-        return None
+            if i.node_name and i.node_name != _GRAPH_UNKNOWN:
+                self._clients[_gid(i.endpoint_gid)] = node_fqn(i.node_namespace, i.node_name)
+
+    def caller_of(self, client_gid: Iterable[int]) -> str | None:
+        """The calling node of a client GID (also one seen before and gone since), or None if not known."""
+        key = _gid(client_gid)
+        if key not in self._clients:
+            self._refresh()
+        return self._clients.get(key)
 
     def _log(self, caller: str) -> None:
         self.calls.append(caller)
@@ -288,6 +295,7 @@ class CallerLog:
             self._log(caller)
 
     def _retry(self) -> None:
+        self._refresh()  # every 0.1 s: catches clients that call and disappear (ros2 service call)
         now = time.monotonic()
         for _ in range(len(self._pending)):
             t, key = self._pending.popleft()
