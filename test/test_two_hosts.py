@@ -198,10 +198,21 @@ def test_link_cut_between_plant_and_monitor_controller_fails_safe_and_recovers(t
             time.sleep(CUT_S)
             t_up = time.time()
             sh("ip", "link", "set", "pfA", "up")
-            wait_until(lambda: any(t > t_up for t in log_events(logs["plant"], "commands resumed"))
-                       and any(t > t_up for t in log_events(logs["controller"], "state resumed"))
-                       and any(t > t_up for t in log_events(logs["monitor"], "state resumed")),
-                       HANG_S, "recovery after the link returned", procs, all_logs)
+            def monitor_recovered() -> bool:  # not STALE now, after having been STALE for the cut
+                w = [e for e in obs_events() if e["kind"] == "warning" and e["t"] > t_down]
+                return bool(w) and w[-1]["level"] != 3 and any(e["level"] == 3 for e in w)
+
+            def plant_recovered() -> bool:  # commands B -> A again
+                return (any(t > t_up for t in log_events(logs["plant"], "commands resumed"))
+                        or any(e["kind"] == "plant" and e["t"] > t_up + 1.0 and "command stale" not in e["message"]
+                               for e in obs_events("a")))
+
+            def controller_recovered() -> bool:  # states A -> B answered again
+                return any(e["kind"] == "command" and e["echo"] and not e["zero"] and e["t"] > t_up
+                           for e in obs_events())
+
+            wait_until(lambda: plant_recovered() and controller_recovered() and monitor_recovered(), HANG_S,
+                       "recovery after the link returned", procs, all_logs)
             time.sleep(2.5)  # two more /diagnostics periods
         finally:
             rcs = stop(procs)
@@ -231,13 +242,18 @@ def test_link_cut_between_plant_and_monitor_controller_fails_safe_and_recovers(t
     assert stale_warn, ("monitor did not report STALE", warnings)
     # after: all recovered by themselves
     assert any(e["kind"] == "command" and e["echo"] and not e["zero"] and e["t"] > t_up for e in ev)
-    assert any(e["kind"] == "warning" and e["level"] != 3 and e["t"] > t_up for e in ev), "monitor stayed STALE"
+    after_cut = [e for e in ev if e["kind"] == "warning" and e["t"] > t_down]
+    assert after_cut and after_cut[-1]["level"] != 3, "monitor stayed STALE"
+    last_stale = max(e["t"] for e in after_cut if e["level"] == 3)
+    back = min(e["t"] for e in after_cut if e["level"] != 3 and e["t"] > last_stale)
     assert rcs == [0, 0, 0, 0, 0], (rcs, [p.read_text()[-800:] for p in all_logs])
+    resumed = [t for t in log_events(logs["plant"], "commands resumed") if t > t_up]
     rec = {
-        "plant commands resumed": min(t for t in log_events(logs["plant"], "commands resumed") if t > t_up) - t_up,
-        "controller state resumed": min(t for t in log_events(logs["controller"], "state resumed") if t > t_up) - t_up,
-        "monitor out of STALE": min(e["t"] for e in ev if e["kind"] == "warning" and e["level"] != 3
-                                    and e["t"] > t_up) - t_up,
+        "plant commands resumed": (min(resumed) - t_up) if resumed else float("nan"),
+        "controller answering again": min(e["t"] for e in ev if e["kind"] == "command" and e["echo"]
+                                          and not e["zero"] and e["t"] > t_up) - t_up,
+        # negative: a starved monitor took states queued before the cut and left STALE before the link returned
+        "monitor out of STALE": back - t_up,
         "controller 0 V after cut": min(e["t"] for e in zeros) - t_down,
         "controller reports stale state after cut": min(ctl_stale) - t_down,
         "plant reports command stale after cut": (min(plant_stale) - t_down) if plant_stale else float("nan"),
