@@ -405,6 +405,24 @@ def _start(args: list[str], **kw) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
 
 
+def _signal_and_wait(proc: subprocess.Popen, sig: signal.Signals, *, after_line: str | None = None,
+                     after_s: float = 0.0) -> str:
+    """Send ``sig`` once ``after_line`` was printed (or after ``after_s``); the whole output once it exited."""
+    head: list[str] = []
+    try:
+        if after_line is not None:
+            head = _wait_line(proc, after_line)
+        else:
+            time.sleep(after_s)
+        proc.send_signal(sig)
+        out, _ = proc.communicate(timeout=HANG_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return "".join(head) + out
+
+
 def _wait_line(proc: subprocess.Popen, words: str, timeout: float = HANG_S) -> list[str]:
     lines: list[str] = []
     deadline = time.monotonic() + timeout
@@ -429,15 +447,7 @@ def test_signal_during_start_up_exits_0_without_traceback(node: str, sig: signal
     reports ready. (Every node and stage: test_faults.py -m slow and the README's measurements.)"""
     proc = _start([node, "--ros-args", "-p", "mesh:=12x12", "-p", "predict_boundary:=false"]
                   if node == "controller" else [node, "--ros-args", "-p", "mesh:=12x12"])
-    try:
-        head = _wait_line(proc, "starting: building the model")
-        proc.send_signal(sig)
-        out, _ = proc.communicate(timeout=HANG_S)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    text = "".join(head) + out
+    text = _signal_and_wait(proc, sig, after_line="starting: building the model")
     assert proc.returncode == 0, text
     assert "Traceback" not in text and ready not in text, text
 
@@ -450,14 +460,7 @@ def test_signal_at_any_start_up_stage_slow(node: str, sig: signal.Signals, delay
     """Every node, SIGINT and SIGTERM at several moments of the start-up (import, model, design, spin)."""
     extra = ["-p", f"output_dir:={tmp_path}"] if node == "recorder" else ["-p", "mesh:=12x12"]
     proc = _start([node, "--ros-args", *extra])
-    try:
-        time.sleep(delay)
-        proc.send_signal(sig)
-        out, _ = proc.communicate(timeout=HANG_S)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+    out = _signal_and_wait(proc, sig, after_s=delay)
     assert proc.returncode == 0 and "Traceback" not in out, out
 
 
