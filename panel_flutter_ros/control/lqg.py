@@ -302,7 +302,13 @@ def design_lqg(model: PanelModel, sensors: SensorModel, *, sample_time: float = 
     try:
         P = sla.solve_discrete_are(Ad.T, C.T, Q, V)
     except (np.linalg.LinAlgError, ValueError) as exc:
-        raise LqgError(f"Kalman DARE failed: {type(exc).__name__}: {' '.join(str(exc).split())}") from None
+        # the Schur reordering of the symplectic pencil fails on some of these widely scaled problems (seen
+        # at isolated lambdas of a schedule: modal states and filter states decades apart); diagonally
+        # scaled coordinates solve them (the residual check below still applies)
+        try:
+            P = _scaled_filter_dare(Ad, C, Q, V)
+        except (np.linalg.LinAlgError, ValueError):
+            raise LqgError(f"Kalman DARE failed: {type(exc).__name__}: {' '.join(str(exc).split())}") from None
     P = 0.5 * (P + P.T)
     S = C @ P @ C.T + V
     Lc = np.linalg.solve(S, C @ P).T  # P C^T S^-1
@@ -325,6 +331,15 @@ def design_lqg(model: PanelModel, sensors: SensorModel, *, sample_time: float = 
                      G=G, L=Lc, antialias=aa, P=P, Q=Q, V=V, noise_std=sig_y, B_f=Bf, F_d=F,
                      turbulence_intensity=sig_t, residual=res, estimator_radius=rho,
                      design_time_s=time.perf_counter() - t0)
+
+
+def _scaled_filter_dare(A: np.ndarray, C: np.ndarray, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """The filter DARE in coordinates scaled by ``D = diag(Q)^1/2`` (``z = D z~``), mapped back: the same
+    solution, for problems whose state scales differ by many decades."""
+    D = np.sqrt(np.maximum(np.diag(Q), np.finfo(float).tiny))
+    Di = 1.0 / D
+    Ps = sla.solve_discrete_are((Di[:, None] * A * D[None, :]).T, (C * D[None, :]).T, Di[:, None] * Q * Di[None, :], V)
+    return D[:, None] * Ps * D[None, :]
 
 
 def predicted_rms(A: np.ndarray, C: np.ndarray, Q: np.ndarray, Df: np.ndarray, sigma_t: float) -> np.ndarray:
@@ -355,6 +370,7 @@ class LqgController:
 
     def __init__(self, design: LqgDesign):
         self.design = design
+        self.v_max = design.v_max  # saturation [V] (a node may set a lower limit)
         self.saturations = 0
         self.steps = 0
         self._P = prediction_map(design.A, design.B, design.delay)  # z_{k+d} from [z_k|k; u_{k-1}..u_{k-d}]
@@ -367,6 +383,18 @@ class LqgController:
         self.z_post = np.zeros(d.n_states)
         self._U = [np.zeros(d.B.shape[1]) for _ in range(d.delay + 1)]  # u_{k-1-d} .. u_{k-1}
 
+    def set_design(self, design: LqgDesign) -> None:
+        """Continue with another design of the same structure (a filter scheduled on lambda): the estimate
+        and the commands in flight are kept — the modal coordinates, channels and delay are the same."""
+        old = self.design
+        if (design.n_states != old.n_states or design.B.shape != old.B.shape or design.C.shape != old.C.shape
+                or design.delay != old.delay):
+            raise ValueError("set_design needs a design of the same structure (states, patches, channels, delay)")
+        if design is old:
+            return
+        self.design = design
+        self._P = prediction_map(design.A, design.B, design.delay)
+
     def step(self, y: np.ndarray) -> np.ndarray:
         d = self.design
         y = np.asarray(y, dtype=float)
@@ -378,7 +406,7 @@ class LqgController:
         zc = self.z + d.L @ (y - d.C @ self.z - d.D @ U[0])
         zp = self._P @ np.concatenate([zc, *U[:0:-1]]) if d.delay else zc
         u = -d.G @ zp
-        vm = d.v_max
+        vm = self.v_max
         if np.any(np.abs(u) > vm):
             self.saturations += 1
             u = np.clip(u, -vm, vm)

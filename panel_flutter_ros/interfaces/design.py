@@ -4,10 +4,14 @@ One typed definition used by the controller (writes it), the monitor (follows th
 and ``panel-flutter evaluate`` (replays what the monitor saw). :meth:`DesignSummary.from_json`
 validates every field and raises :class:`DesignError` naming the first bad one.
 
-Control law (see :mod:`panel_flutter_ros.control`): ``u_k = -gain @ x_k - delay_gain @ [u_{k-1}; ...;
-u_{k-d}]`` on the nodal state ``x = [W; W']`` (order ``state_labels``), computed every
-``controller_period`` state periods and applied by the plant ``delay_samples`` controller
-periods after the state it answers (DESIGN §1.6; ``delay_samples = 0``: the lock-step loop).
+State-feedback law (``feedback = 'state'``, see :mod:`panel_flutter_ros.control`):
+``u_k = -gain @ x_k - delay_gain @ [u_{k-1}; ...; u_{k-d}]`` on the nodal state ``x = [W; W']``
+(order ``state_labels``), computed every ``controller_period`` state periods and applied by the plant
+``delay_samples`` controller periods after the state it answers (DESIGN §1.6; ``delay_samples = 0``: the
+lock-step loop).
+Output feedback (``feedback = 'lqg'``, :mod:`panel_flutter_ros.control.output_feedback`): the command
+answers a sensor sample through a Kalman filter on ``sensor_channels``; ``gain`` is its regulator on the
+nodal state, for information (no ``delay_gain``: the filter predicts over the delay itself).
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import numpy as np
 
 #: values of :attr:`DesignSummary.prediction`
 PREDICTION_STATES = ("off", "pending", "done", "stable", "unstable_at_start", "failed")
+#: values of :attr:`DesignSummary.feedback`
+FEEDBACK_KINDS = ("state", "lqg")
 
 
 class DesignError(ValueError):
@@ -62,6 +68,13 @@ class DesignSummary:
     patch_saturations: list[int] = field(default_factory=list)
     riccati_residual: float | None = None
     design_time_s: float = 0.0
+    #: 'state': u from the nodal state (the law above); 'lqg': output feedback — a Kalman filter on the
+    #: sensor channels ``sensor_channels`` (layout ``sensors``) and the LQR ``gain`` on its estimate
+    feedback: str = "state"
+    sensors: str = ""
+    sensor_channels: list[str] = field(default_factory=list)
+    antialias_hz: float = 0.0  # lqg: the anti-alias low-pass in the filter's model (0: none)
+    filter_schedule: str = ""  # lqg: how the filter's model follows lambda
 
     def __post_init__(self) -> None:
         self.gain = np.atleast_2d(np.asarray(self.gain, dtype=float))
@@ -87,8 +100,13 @@ class DesignSummary:
         if self.delay_samples < 0 or self.controller_period < 1:
             return (f"delay_samples must be >= 0 and controller_period >= 1, got {self.delay_samples}, "
                     f"{self.controller_period}")
-        if self.delay_samples and (self.delay_gain is None or self.delay_gain.shape != (m, self.delay_samples * m)
-                                   or not np.all(np.isfinite(self.delay_gain))):
+        if self.feedback not in FEEDBACK_KINDS:
+            return f"feedback: {self.feedback!r} is not one of {', '.join(FEEDBACK_KINDS)}"
+        if self.feedback == "lqg" and not self.sensor_channels:
+            return "sensor_channels: an output-feedback (lqg) design needs its sensor channels"
+        if self.feedback == "state" and self.delay_samples and (
+                self.delay_gain is None or self.delay_gain.shape != (m, self.delay_samples * m)
+                or not np.all(np.isfinite(self.delay_gain))):
             shape = None if self.delay_gain is None else self.delay_gain.shape
             return f"delay_gain: shape {shape}, expected finite ({m}, {self.delay_samples * m})"
         for name in ("lambda_design", "q", "r", "sample_time", "v_max"):
@@ -109,6 +127,11 @@ class DesignSummary:
     def active(self) -> bool:
         """The loop is closed by this design (enabled, with a gain)."""
         return bool(self.enabled) and self.gain.size > 0
+
+    @property
+    def state_feedback(self) -> bool:
+        """The command is ``-gain x`` of the nodal state (a monitor can shadow it on the received states)."""
+        return self.feedback == "state"
 
     # ............................................................ JSON
     def to_dict(self) -> dict[str, Any]:

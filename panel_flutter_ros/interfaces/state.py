@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DOF_UNITS", "StateReader", "StateSample", "dof_unit", "finite_array", "stamp_to_ns"]
+__all__ = ["DOF_UNITS", "JointReader", "StateReader", "StateSample", "dof_unit", "finite_array", "stamp_to_ns"]
 
 #: SI unit of each DOF kind (the label suffix after the dot)
 DOF_UNITS = {"w": "m", "wx": "rad", "wy": "rad", "wxy": "1/m"}
@@ -63,22 +63,28 @@ class StateSample:
         return np.concatenate([self.W, self.Wd])
 
 
-class StateReader:
-    """Validates ``state`` JointState messages against the model's DOF labels.
+class JointReader:
+    """Validates stamped ``sensor_msgs/JointState`` messages against fixed, named channels.
 
-    Rejections (returned as None with :attr:`error` and :attr:`error_kind` set): wrong array
-    lengths, unknown or missing names, NaN/inf values, stamps older than the last accepted
-    one. Names may come in any order (reordered to the model's). A stamp equal to the last is
-    accepted and flagged ``duplicate`` (the plant re-sends a state in lock-step mode while it
-    waits). If ``resync_after`` consecutive messages are older than the last accepted stamp
-    but monotonic among themselves, the source is taken to have restarted its clock (a new
-    plant or ``/clock`` jumped back) and the reader resynchronizes (``error_kind='time_jump'``
-    is reported for that one accepted message, via :attr:`notice`).
+    ``labels`` the expected names (any order accepted, reordered to ``labels``); ``fields`` the
+    array fields that must hold one finite value per name (the others are not read). Rejections
+    (:meth:`read` returns None with :attr:`error` and :attr:`error_kind` set): wrong array lengths
+    (``length``), unknown, missing or repeated names (``names``), NaN/inf values (``nonfinite``),
+    stamps older than the last accepted one (``stamp``). A stamp equal to the last is accepted and
+    flagged ``duplicate`` (the plant re-sends a sample in lock-step mode while it waits). If
+    ``resync_after`` consecutive messages are older than the last accepted stamp but monotonic
+    among themselves, the source is taken to have restarted its clock (a new plant or ``/clock``
+    jumped back) and the reader resynchronizes (reported for that one accepted message via
+    :attr:`notice`).
     """
 
-    def __init__(self, labels: Sequence[str], resync_after: int = 20):
+    #: noun for the names in messages ("DOF", "channel")
+    what = "channel"
+
+    def __init__(self, labels: Sequence[str], fields: Sequence[str] = ("position",), resync_after: int = 20):
         self.labels = list(labels)
         self.n = len(self.labels)
+        self.fields = tuple(fields)
         self._index = {name: i for i, name in enumerate(self.labels)}
         self.resync_after = resync_after
         self.last_ns: int | None = None
@@ -89,8 +95,8 @@ class StateReader:
         self.accepted = 0
         self.rejected = 0
         self.rejected_by_kind: dict[str, int] = {}
-        # the DOF order of the last message and its permutation: checked once per new order,
-        # not per sample (this runs at the state rate)
+        # the name order of the last message and its permutation: checked once per new order,
+        # not per sample (this runs at the sample rate)
         self._order: tuple[tuple[str, ...], np.ndarray | None] | None = None
 
     def reset(self) -> None:
@@ -102,14 +108,17 @@ class StateReader:
         self.rejected += 1
         self.rejected_by_kind[kind] = self.rejected_by_kind.get(kind, 0) + 1
 
-    def parse(self, msg: Any) -> StateSample | None:
-        """A validated sample of a ``sensor_msgs/JointState`` (any object with its fields), or None."""
+    def _length_error(self, msg: Any) -> str:
+        counts = ", ".join(f"{len(getattr(msg, f))} {f}s" for f in self.fields)
+        return f"wrong length: {len(msg.name)} names, {counts} (expected {self.n} each)"
+
+    def read(self, msg: Any) -> tuple[int, list[np.ndarray], bool] | None:
+        """``(stamp [ns], arrays in label order (one per field), duplicate)`` of a valid message, or None."""
         self.notice = ""
         n = self.n
         names = msg.name
-        if len(names) != n or len(msg.position) != n or len(msg.velocity) != n:
-            self._reject("length", f"wrong length: {len(names)} names, {len(msg.position)} positions, "
-                         f"{len(msg.velocity)} velocities (expected {n} each)")
+        if len(names) != n or any(len(getattr(msg, f)) != n for f in self.fields):
+            self._reject("length", self._length_error(msg))
             return None
         order = tuple(names)
         if self._order is None or self._order[0] != order:
@@ -119,16 +128,15 @@ class StateReader:
                 unknown = [name for name, i in zip(order, idx, strict=False) if i < 0]
                 if unknown or len(set(idx)) != n:
                     shown = ", ".join(map(repr, unknown[:4])) or "duplicates"
-                    self._reject("names", f"unknown or repeated DOF names ({shown}); expected the model's "
-                                 f"labels such as {self.labels[0]!r}")
+                    self._reject("names", f"unknown or repeated {self.what} names ({shown}); expected "
+                                 f"{self.labels[0]!r}, ... ({n} names)")
                     return None
                 perm = np.argsort(np.asarray(idx))
             self._order = (order, perm)
         perm = self._order[1]
-        W = finite_array(msg.position, n)
-        Wd = finite_array(msg.velocity, n)
-        if W is None or Wd is None:
-            self._reject("nonfinite", "NaN or inf in position/velocity")
+        arrays = [finite_array(getattr(msg, f), n) for f in self.fields]
+        if any(a is None for a in arrays):
+            self._reject("nonfinite", f"NaN or inf in {'/'.join(self.fields)}")
             return None
         t_ns = stamp_to_ns(msg.header.stamp)
         duplicate = False
@@ -146,7 +154,29 @@ class StateReader:
         self._back.clear()
         self.last_ns = t_ns
         if perm is not None:
-            W, Wd = W[perm], Wd[perm]
+            arrays = [a[perm] for a in arrays]
         self.accepted += 1
         self.error, self.error_kind = "", ""
+        return t_ns, arrays, duplicate
+
+
+class StateReader(JointReader):
+    """Validates ``state`` JointState messages against the model's DOF labels (:class:`JointReader`
+    with ``position`` = W and ``velocity`` = W')."""
+
+    what = "DOF"
+
+    def __init__(self, labels: Sequence[str], resync_after: int = 20):
+        super().__init__(labels, ("position", "velocity"), resync_after)
+
+    def _length_error(self, msg: Any) -> str:
+        return (f"wrong length: {len(msg.name)} names, {len(msg.position)} positions, "
+                f"{len(msg.velocity)} velocities (expected {self.n} each)")
+
+    def parse(self, msg: Any) -> StateSample | None:
+        """A validated sample of a ``sensor_msgs/JointState`` (any object with its fields), or None."""
+        r = self.read(msg)
+        if r is None:
+            return None
+        t_ns, (W, Wd), duplicate = r
         return StateSample(t_ns, W, Wd, duplicate)

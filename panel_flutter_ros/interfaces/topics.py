@@ -49,6 +49,13 @@ MONITOR_ANGLE_MODEL = Topic("monitor/angle_model", "std_msgs/msg/Float64", "stre
                             "orientation angle of the model estimator [deg]")
 MONITOR_ANGLE_DATA = Topic("monitor/angle_data", "std_msgs/msg/Float64", "stream",
                            "orientation angle of the data estimator [deg]")
+SENSORS = Topic("sensors", "sensor_msgs/msg/JointState", "stream",
+                "sensor channels (interfaces.sensors): name = channel names, position = values [SI: m/s^2, m/s, m, "
+                "m/m by kind], one message per sample, stamp = the sim time of the state it was taken at")
+SENSOR_LAYOUT = Topic("sensors/layout", "std_msgs/msg/String", "latched",
+                      "JSON SensorDescription of the sensor channels: layout, units, rate, noise, anti-alias filter")
+MONITOR_ANGLE_SENSORS = Topic("monitor/angle_sensors", "std_msgs/msg/Float64", "stream",
+                              "orientation angle of the sensors (output-only) estimator [deg]")
 MONITOR_WARNING = Topic("monitor/warning", "diagnostic_msgs/msg/DiagnosticStatus", "latched",
                         "combined flutter warning level with the reason, on every change")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics",
@@ -56,12 +63,13 @@ DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diag
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", "clock", "simulation time published by the plant")
 
 #: angle topic of each estimator
-ANGLE_TOPICS = {"model": MONITOR_ANGLE_MODEL, "data": MONITOR_ANGLE_DATA}
+ANGLE_TOPICS = {"model": MONITOR_ANGLE_MODEL, "data": MONITOR_ANGLE_DATA, "sensors": MONITOR_ANGLE_SENSORS}
 
 #: what the recorder records by default
 SUITE_TOPICS: tuple[Topic, ...] = (STATE, DYNAMIC_PRESSURE, LAMBDA, APPLIED_COMMAND, PIEZO_COMMAND, CONTROLLER_DESIGN,
                                    MONITOR_ANGLE,
-                                   MONITOR_ANGLE_MODEL, MONITOR_ANGLE_DATA, MONITOR_WARNING, DIAGNOSTICS)
+                                   MONITOR_ANGLE_MODEL, MONITOR_ANGLE_DATA, MONITOR_WARNING, DIAGNOSTICS,
+                                   SENSORS, SENSOR_LAYOUT, MONITOR_ANGLE_SENSORS)
 
 #: bags recorded before the stamped flight condition: ``dynamic_pressure`` was std_msgs/Float64 lambda
 LEGACY_DYNAMIC_PRESSURE_TYPE = "std_msgs/msg/Float64"

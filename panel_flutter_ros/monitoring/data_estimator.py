@@ -27,13 +27,12 @@ the angle vanishes), and the lead time where a line through recent (t, angle) re
 from __future__ import annotations
 
 import math
-from collections import deque
 from typing import Any
 
 import numpy as np
 
 from ..analysis.orientation import orientation_angle
-from .estimates import LambdaTrend, ModalEstimate, fit_line
+from .estimates import MeasuredTrends, ModalEstimate, SampleClock
 from .identification import NotReady, StreamingDMD, mass_weighted_transform
 
 __all__ = ["DataEstimator"]
@@ -75,37 +74,45 @@ class DataEstimator:
         # validate now (raises ValueError with the reason)
         StreamingDMD(1e-3, transform=self.transform, window=4, **self.kw)
         self.metric = metric
-        self.gap_factor = float(gap_factor)
-        self.max_bridge = int(max_bridge)
-        self.bridged = 0
-        self.probe = int(probe)
-        self.angle_trend = LambdaTrend(trend_window_s, min_points=5, min_span_s=0.2)
-        self.lam_hist: deque[tuple[float, float, float]] = deque(maxlen=4000)  # (t, lam, angle)
-        self._z_hist: deque[float] = deque(maxlen=5)
+        # A few dropped samples are bridged (one corrupted pair of ~window; measured: up to 3 % dropped
+        # samples move the angle by < 0.5 deg) rather than the window lost.
+        self.clock = SampleClock(gap_factor=gap_factor, max_bridge=max_bridge, probe=probe, what="state",
+                                 window="DMD window")
+        self.trends = MeasuredTrends(trend_window_s)
         self.trend_window_s = float(trend_window_s)
         self.dmd: StreamingDMD | None = None
-        self.dt: float | None = None
-        self._probe_t: list[float] = []
-        self._probe_x: list[np.ndarray] = []
-        self.last_t: float | None = None
-        self.gaps = 0
-        self.rate_changes = 0
         self.samples = 0
         self.identifications = 0
-        self.notes: list[str] = []
+
+    # the stream's timing (the clock's counters and notes, as attributes of the estimator)
+    @property
+    def dt(self) -> float | None:
+        return self.clock.dt
+
+    @property
+    def gaps(self) -> int:
+        return self.clock.gaps
+
+    @property
+    def bridged(self) -> int:
+        return self.clock.bridged
+
+    @property
+    def rate_changes(self) -> int:
+        return self.clock.rate_changes
+
+    @property
+    def notes(self) -> list[str]:
+        return self.clock.notes
 
     def reset(self, keep_period: bool = True) -> None:
         """Forget the window (and the sample period unless ``keep_period``)."""
         if not keep_period:
-            self.dt = None
             self.dmd = None
         elif self.dmd is not None:
             self.dmd.reset()
-        self._probe_t, self._probe_x = [], []
-        self.last_t = None
-        self.angle_trend.clear()
-        self.lam_hist.clear()
-        self._z_hist.clear()
+        self.clock.reset(keep_period)
+        self.trends.clear()
 
     @property
     def ready(self) -> bool:
@@ -119,7 +126,6 @@ class DataEstimator:
         return min(1.0, self.dmd.n_pairs / self.dmd.min_pairs)
 
     def _start(self, dt: float) -> None:
-        self.dt = dt
         window = max(2, round(self.window_s / (dt * self.kw["decimation"])))
         self.dmd = StreamingDMD(dt, transform=self.transform, window=window, metric=self.metric, **self.kw)
 
@@ -127,7 +133,7 @@ class DataEstimator:
         """Append samples: ``stamps`` (k,) [s] strictly increasing, ``X`` (k, n) physical states.
 
         Non-increasing stamps must be filtered by the caller (the node rejects them). Gaps and
-        rate changes restart the window and are noted in :attr:`notes`.
+        rate changes restart the window and are noted in :attr:`notes` (:class:`~.estimates.SampleClock`).
         """
         stamps = np.asarray(stamps, float)
         X = np.asarray(X, float)
@@ -136,66 +142,18 @@ class DataEstimator:
         if X.shape != (len(stamps), self.n):
             raise ValueError(f"expected states of shape ({len(stamps)}, {self.n}), got {X.shape}")
         self.samples += len(stamps)
-        i = 0
-        k = len(stamps)
-        while i < k:
-            if self.dt is None:
-                # measuring the sample period
-                while i < k and len(self._probe_t) < self.probe:
-                    if self._probe_t and stamps[i] <= self._probe_t[-1]:
-                        self._probe_t, self._probe_x = [], []
-                    self._probe_t.append(float(stamps[i]))
-                    self._probe_x.append(X[i])
-                    i += 1
-                if len(self._probe_t) < self.probe:
-                    return
-                dts = np.diff(self._probe_t)
-                dt = float(np.median(dts))
-                if not dt > 0 or np.any(np.abs(dts - dt) > 0.25 * dt):
-                    # irregular probe: drop the oldest sample and keep probing
-                    self._probe_t.pop(0)
-                    self._probe_x.pop(0)
-                    continue
+        for kind, payload in self.clock.feed(stamps, X):
+            if kind == "start":
+                dt, probe = payload
                 self._start(dt)
-                self.dmd.extend(np.asarray(self._probe_x))
-                self.last_t = self._probe_t[-1]
-                self._probe_t, self._probe_x = [], []
-                continue
-            # find the first irregular step in stamps[i:]
-            prev = self.last_t if self.last_t is not None else stamps[i] - self.dt
-            steps = np.diff(np.concatenate([[prev], stamps[i:]]))
-            bad = np.flatnonzero((steps > self.gap_factor * self.dt) | (steps < 0.5 * self.dt))
-            j = k if len(bad) == 0 else i + int(bad[0])
-            if j > i:
-                self.dmd.extend(X[i:j])
-                self.last_t = float(stamps[j - 1])
-                i = j
-            if i < k:
-                step = float(stamps[i] - self.last_t)
-                missing = round(step / self.dt) - 1
-                if step > self.gap_factor * self.dt and missing <= self.max_bridge:
-                    # A few dropped samples: bridge (one corrupted pair of ~window; measured: up to 3 %
-                    # dropped samples move the angle by < 0.5 deg) rather than lose the window.
-                    self.bridged += missing
-                    self.dmd.extend(X[i:i + 1])
-                    self.last_t = float(stamps[i])
-                    i += 1
-                elif step > self.gap_factor * self.dt:
-                    self.gaps += 1
-                    self.notes.append(f"gap of {step * 1e3:.2f} ms in the state stream at t = {stamps[i]:.4f} s "
-                                      f"(period {self.dt * 1e3:.3f} ms, more than {self.max_bridge} samples "
-                                      "missing): DMD window restarted")
-                    self.dmd.reset()
-                    self.dmd.extend(X[i:i + 1])
-                    self.last_t = float(stamps[i])
-                    i += 1
-                else:
-                    self.rate_changes += 1
-                    self.notes.append(f"state period changed ({step * 1e3:.3f} ms vs {self.dt * 1e3:.3f} ms): "
-                                      "re-measuring it")
-                    self.dt = None
-                    self.dmd = None
-                    self.last_t = None
+                self.dmd.extend(probe)
+            elif kind in ("extend", "bridge"):
+                self.dmd.extend(payload)
+            elif kind == "gap":
+                self.dmd.reset()
+                self.dmd.extend(payload)
+            else:  # rate change
+                self.dmd = None
 
     def estimate(self, stamp: float, lam: float = math.nan) -> tuple[ModalEstimate | None, str]:
         """Identify over the current window: (estimate, "") or (None, reason it has none)."""
@@ -232,30 +190,10 @@ class DataEstimator:
         z = (float(res.damping_ratios[i]), float(res.damping_ratios[j]))
         if not all(math.isfinite(v) for v in (angle, *f, *z)):
             return None, "identification produced non-finite numbers"
-        self.angle_trend.add(stamp, angle)
-        # confidence of the damping: the scatter of the least damped mode over the last identifications
-        # (overlapping windows: a lower bound of the uncertainty, but it grows where fits are unstable)
-        self._z_hist.append(min(z))
-        sigma = float(np.std(self._z_hist, ddof=1)) if len(self._z_hist) >= 3 else math.nan
-        if math.isfinite(lam):
-            self.lam_hist.append((stamp, lam, angle))
-        while self.lam_hist and stamp - self.lam_hist[0][0] > self.trend_window_s:
-            self.lam_hist.popleft()
-        lead = self.angle_trend.time_to(0.0) if angle > 0 else 0.0
-        lam_cr = math.nan
-        if len(self.lam_hist) >= 5:
-            arr = np.asarray(self.lam_hist)
-            span = arr[:, 1].max() - arr[:, 1].min()
-            if span > 0.01 * max(1.0, abs(arr[:, 1].mean())):
-                line = fit_line(arr[:, 1], arr[:, 2])
-                if line is not None and line[1] < 0:
-                    lam_cr = -line[0] / line[1]
-        margin = lam_cr - lam if math.isfinite(lam_cr) and math.isfinite(lam) else math.nan
-        frac = margin / lam_cr if math.isfinite(margin) and lam_cr > 0 else math.nan
+        tr = self.trends.update(stamp, lam, angle, min(z))
         info = {"window_s": self.dmd.window_seconds, "window_pairs": float(self.dmd.n_pairs),
                 "sample_period_s": float(self.dt), "modes_identified": float(res.n_modes),
-                "angle_rate_deg_per_s": self.angle_trend.rate}
-        return (ModalEstimate("data", stamp, angle, f, z, lam=lam, lambda_cr=lam_cr,
+                "angle_rate_deg_per_s": self.trends.angle_trend.rate}
+        return (ModalEstimate("data", stamp, angle, f, z, lam=lam,
                               boundary="coalescence extrapolated from the angle trend (angle -> 0)",
-                              margin=margin, margin_fraction=frac, lead_time_s=lead,
-                              lambda_rate=math.nan, loop="measured", damping_sigma=sigma, info=info), "")
+                              lambda_rate=math.nan, loop="measured", info=info, **tr), "")

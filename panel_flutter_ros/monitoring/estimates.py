@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-__all__ = ["LambdaTrend", "ModalEstimate", "fit_line"]
+__all__ = ["LambdaTrend", "MeasuredTrends", "ModalEstimate", "SampleClock", "fit_line"]
 
 
 @dataclass(frozen=True)
@@ -158,3 +159,145 @@ class LambdaTrend:
         if abs(slope) <= self.min_rate or (gap > 0) != (slope > 0):
             return math.inf  # not approaching (callers handle "already past it")
         return gap / slope
+
+
+class SampleClock:
+    """The sample period of a stamped stream feeding a sliding window, and what its irregular steps mean.
+
+    The period is the median stamp difference of the first ``probe`` samples (an irregular probe drops
+    its oldest sample and keeps probing); later, a step larger than ``gap_factor`` periods with at most
+    ``max_bridge`` samples missing is bridged (counted in :attr:`bridged`: one corrupted pair of a
+    window of thousands), a longer one is a gap (the window restarts), a step shorter than half a
+    period a change of rate (period re-measured). :meth:`feed` turns a block of samples into the
+    actions the estimator applies, in order:
+
+    ``("start", (dt, X_probe))`` period known, the probe's samples; ``("extend", X)`` regular samples;
+    ``("bridge", X_row)`` a sample after a bridged step; ``("gap", X_row)`` a sample after a gap (restart
+    the window first); ``("rate", None)`` the rate changed (drop the window; probing again).
+    ``what`` / ``window`` name the stream and the window in the notes (:attr:`notes`).
+    """
+
+    def __init__(self, *, gap_factor: float = 1.5, max_bridge: int = 10, probe: int = 8, what: str = "state",
+                 window: str = "window"):
+        self.gap_factor = float(gap_factor)
+        self.max_bridge = int(max_bridge)
+        self.probe = int(probe)
+        self.what, self.window = what, window
+        self.dt: float | None = None
+        self.last_t: float | None = None
+        self._probe_t: list[float] = []
+        self._probe_x: list[np.ndarray] = []
+        self.gaps = 0
+        self.bridged = 0
+        self.rate_changes = 0
+        self.notes: list[str] = []
+
+    def reset(self, keep_period: bool = True) -> None:
+        """Forget the stream position (and the period unless ``keep_period``)."""
+        if not keep_period:
+            self.dt = None
+        self._probe_t, self._probe_x = [], []
+        self.last_t = None
+
+    def feed(self, stamps: np.ndarray, X: np.ndarray) -> Iterator[tuple[str, Any]]:
+        """Actions for samples ``X`` (k, ...) stamped ``stamps`` (k,) [s] (see the class docstring)."""
+        i, k = 0, len(stamps)
+        while i < k:
+            if self.dt is None:  # measuring the sample period
+                while i < k and len(self._probe_t) < self.probe:
+                    if self._probe_t and stamps[i] <= self._probe_t[-1]:
+                        self._probe_t, self._probe_x = [], []
+                    self._probe_t.append(float(stamps[i]))
+                    self._probe_x.append(X[i])
+                    i += 1
+                if len(self._probe_t) < self.probe:
+                    return
+                dts = np.diff(self._probe_t)
+                dt = float(np.median(dts))
+                if not dt > 0 or np.any(np.abs(dts - dt) > 0.25 * dt):
+                    self._probe_t.pop(0)  # irregular probe: drop the oldest sample and keep probing
+                    self._probe_x.pop(0)
+                    continue
+                self.dt = dt
+                self.last_t = self._probe_t[-1]
+                probe_x, self._probe_t, self._probe_x = np.asarray(self._probe_x), [], []
+                yield "start", (dt, probe_x)
+                continue
+            prev = self.last_t if self.last_t is not None else stamps[i] - self.dt
+            steps = np.diff(np.concatenate([[prev], stamps[i:]]))
+            bad = np.flatnonzero((steps > self.gap_factor * self.dt) | (steps < 0.5 * self.dt))
+            j = k if len(bad) == 0 else i + int(bad[0])
+            if j > i:
+                self.last_t = float(stamps[j - 1])
+                yield "extend", X[i:j]
+                i = j
+            if i < k:
+                step = float(stamps[i] - self.last_t)
+                missing = round(step / self.dt) - 1
+                if step > self.gap_factor * self.dt and missing <= self.max_bridge:
+                    self.bridged += missing
+                    self.last_t = float(stamps[i])
+                    yield "bridge", X[i:i + 1]
+                    i += 1
+                elif step > self.gap_factor * self.dt:
+                    self.gaps += 1
+                    self.notes.append(f"gap of {step * 1e3:.2f} ms in the {self.what} stream at t = {stamps[i]:.4f} s "
+                                      f"(period {self.dt * 1e3:.3f} ms, more than {self.max_bridge} samples missing): "
+                                      f"{self.window} restarted")
+                    self.last_t = float(stamps[i])
+                    yield "gap", X[i:i + 1]
+                    i += 1
+                else:
+                    self.rate_changes += 1
+                    self.notes.append(f"{self.what} period changed ({step * 1e3:.3f} ms vs {self.dt * 1e3:.3f} ms): "
+                                      "re-measuring it")
+                    self.dt = None
+                    self.last_t = None
+                    yield "rate", None
+
+
+class MeasuredTrends:
+    """What a measured (model-free) estimator derives from its sequence of identified pairs.
+
+    * the angle trend: the lead time until a line through recent ``(t, angle)`` reaches 0 deg;
+    * the boundary: ``lambda_cr`` where a line through recent ``(lambda, angle)`` reaches 0 deg (the
+      coalescence, where the angle vanishes), once lambda spans > 1 % over ``window_s``;
+    * the damping confidence: the scatter (standard deviation) of the least damping ratio over the last
+      ``damping_history`` identifications (overlapping windows: a lower bound of the uncertainty, but
+      it grows where the fits are unstable); nan with fewer than 3.
+    """
+
+    def __init__(self, window_s: float = 2.0, damping_history: int = 5):
+        self.window_s = float(window_s)
+        self.angle_trend = LambdaTrend(window_s, min_points=5, min_span_s=0.2)
+        self.lam_hist: deque[tuple[float, float, float]] = deque(maxlen=4000)  # (t, lam, angle)
+        self._z_hist: deque[float] = deque(maxlen=damping_history)
+
+    def clear(self) -> None:
+        self.angle_trend.clear()
+        self.lam_hist.clear()
+        self._z_hist.clear()
+
+    def update(self, stamp: float, lam: float, angle: float, min_damping: float) -> dict[str, float]:
+        """Add one identification; returns ``lambda_cr``, ``margin``, ``margin_fraction``, ``lead_time_s``,
+        ``damping_sigma``."""
+        self.angle_trend.add(stamp, angle)
+        self._z_hist.append(min_damping)
+        sigma = float(np.std(self._z_hist, ddof=1)) if len(self._z_hist) >= 3 else math.nan
+        if math.isfinite(lam):
+            self.lam_hist.append((stamp, lam, angle))
+        while self.lam_hist and stamp - self.lam_hist[0][0] > self.window_s:
+            self.lam_hist.popleft()
+        lead = self.angle_trend.time_to(0.0) if angle > 0 else 0.0
+        lam_cr = math.nan
+        if len(self.lam_hist) >= 5:
+            arr = np.asarray(self.lam_hist)
+            span = arr[:, 1].max() - arr[:, 1].min()
+            if span > 0.01 * max(1.0, abs(arr[:, 1].mean())):
+                line = fit_line(arr[:, 1], arr[:, 2])
+                if line is not None and line[1] < 0:
+                    lam_cr = -line[0] / line[1]
+        margin = lam_cr - lam if math.isfinite(lam_cr) and math.isfinite(lam) else math.nan
+        frac = margin / lam_cr if math.isfinite(margin) and lam_cr > 0 else math.nan
+        return {"lambda_cr": lam_cr, "margin": margin, "margin_fraction": frac, "lead_time_s": lead,
+                "damping_sigma": sigma}

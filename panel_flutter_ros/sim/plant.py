@@ -58,6 +58,7 @@ from ..interfaces.command import CommandError
 from ..model.factory import with_flight
 from ..model.panel import PanelModel
 from ..settings import Setting
+from .sensors import SensorChain, check_sensor_settings, sensor_chain, sensor_settings
 from .turbulence import Turbulence, disturbance_matrix
 
 __all__ = ["CommandSchedule", "PlantSimulator", "Structure", "period_matrix", "plant_matrices", "plant_settings",
@@ -124,6 +125,7 @@ def plant_settings(model: PanelModel) -> dict[str, Setting]:
         "impulse_magnitude": Setting(0.01, "impulse of the ~/impulse point force", "N s"),
         "impulse_x": Setting(0.25, "impulse point: fraction of the panel length along the flow", lo=0.0, hi=1.0),
         "impulse_y": Setting(0.25, "impulse point: fraction of the panel width across the flow", lo=0.0, hi=1.0),
+        **sensor_settings(),
     }
 
 
@@ -151,7 +153,7 @@ def check_settings(model: PanelModel, merged: Mapping[str, Any], changed: Mappin
             actuator_layout(model, parse_layout(str(merged["actuators"]).strip().strip("[]()")))
         except ValueError as exc:
             return f"actuators: {exc}"
-    return None
+    return check_sensor_settings(model, merged, changed)
 
 
 # ----------------------------------------------------------------------------------- numerics
@@ -183,8 +185,10 @@ class _Discretizer:
     """Per-lambda cache of the period matrix for one (model, layout, turbulence, dt, steps per period)."""
 
     def __init__(self, model: PanelModel, E: np.ndarray, F_d: np.ndarray, dt: float, n_sub: int,
-                 pool: ThreadPoolExecutor | None):
+                 pool: ThreadPoolExecutor | None, sensors: SensorChain | None = None):
         self.model, self.E, self.F_d, self.dt, self.n_sub = model, E, F_d, dt, n_sub
+        # with an analog anti-alias filter its states advance with the plant's (one matrix exponential)
+        self.sensors = sensors if sensors is not None and sensors.n_filter else None
         self._cache: OrderedDict[float, np.ndarray] = OrderedDict()
         self._futures: dict[float, Future] = {}
         self._lock = threading.Lock()
@@ -192,7 +196,11 @@ class _Discretizer:
         self.computed = 0
 
     def _compute(self, lam: float) -> np.ndarray:
-        Ad, Bd = plant_matrices(self.model, lam, self.E, self.F_d, self.dt)
+        if self.sensors is None:
+            Ad, Bd = plant_matrices(self.model, lam, self.E, self.F_d, self.dt)
+        else:
+            S, B = state_matrices(self.model, lam, np.hstack([self.E, self.F_d]))
+            Ad, Bd = discretize(*self.sensors.augment(S, B, lam), self.dt)
         AB = period_matrix(Ad, Bd, self.n_sub)
         with self._lock:
             self._cache[lam] = AB
@@ -236,10 +244,16 @@ class Structure:
     disc: _Discretizer
     n_sub: int
     dt_ns: int
+    sensors: SensorChain | None = None  # the virtual sensors (None: off)
 
     @property
     def period_ns(self) -> int:
         return self.n_sub * self.dt_ns
+
+    @property
+    def n_filter(self) -> int:
+        """Anti-alias filter states advanced with the plant's."""
+        return 0 if self.sensors is None else self.sensors.n_filter
 
 
 def build_structure(base: PanelModel, p: Mapping[str, Any], pool: ThreadPoolExecutor | None = None) -> Structure:
@@ -249,8 +263,9 @@ def build_structure(base: PanelModel, p: Mapping[str, Any], pool: ThreadPoolExec
     F_d = disturbance_matrix(model, int(p["turbulence_modes"]))
     n_sub = max(1, round(1.0 / (p["publish_rate"] * p["dt"])))
     dt_ns = max(1, round(p["dt"] * 1e9))
-    return Structure(model, layout, F_d, _Discretizer(model, layout.E, F_d, float(p["dt"]), n_sub, pool), n_sub,
-                     dt_ns)
+    sensors = sensor_chain(model, p, layout.E, F_d, n_sub * dt_ns) if "sensors.layout" in p else None
+    return Structure(model, layout, F_d, _Discretizer(model, layout.E, F_d, float(p["dt"]), n_sub, pool, sensors),
+                     n_sub, dt_ns, sensors)
 
 
 # ----------------------------------------------------------------------------------- commands
@@ -441,6 +456,11 @@ class PlantSimulator:
         self.commands = self._schedule()
         self.applied = np.zeros(self.struct.layout.n_patches)  # voltages at the start of the last period [V]
         self.applied_ns = 0  # ... which started at this sim time
+        # inputs held over the last internal step (what a sample at t_ns sees: the left limit) and the
+        # anti-alias filter states of the virtual sensors
+        self.u_held = np.zeros(self.struct.layout.n_patches)
+        self.d_held = np.zeros(self.struct.F_d.shape[1])
+        self.f = np.zeros(self.struct.n_filter)
         self._wmask = model.translation_mask
 
     def _schedule(self) -> CommandSchedule:
@@ -489,6 +509,7 @@ class PlantSimulator:
         if struct is not None or "command_timeout" in changed:
             if struct is not None:
                 self.struct = struct
+                self._fit_sensor_state()
             old = self.commands
             self.commands = self._schedule()  # (a new layout or period: commands for the old one are void)
             self.commands.stats = old.stats
@@ -506,10 +527,36 @@ class PlantSimulator:
         if "lambda" in changed or "lambda_max" in changed:
             self.lam = self.lambda_at(self.t_ns)
 
+    def _fit_sensor_state(self) -> None:
+        st = self.struct
+        if self.f.shape != (st.n_filter,):
+            self.f = np.zeros(st.n_filter)
+        if self.u_held.shape != (st.layout.n_patches,):
+            self.u_held = np.zeros(st.layout.n_patches)
+        if self.d_held.shape != (st.F_d.shape[1],):
+            self.d_held = np.zeros(st.F_d.shape[1])
+
+    @property
+    def sensors(self) -> SensorChain | None:
+        return self.struct.sensors
+
+    def sensor_sample(self) -> np.ndarray | None:
+        """The virtual sensors' channels [SI] at the current state (None: sensors off, or ``t_ns`` is not a
+        sensor sample). Call once per state: each call draws the sample's noise."""
+        ch = self.struct.sensors
+        if ch is None:
+            return None
+        return ch.sample(self.t_ns, self.x, self.f, self.u_held, self.d_held, self.lam_used)
+
     # ..................................................................... operations
     def reset(self) -> None:
         """State and turbulence to zero (re-seeded), commands forgotten, hold cleared, ramp restarted."""
         self.x[:] = 0.0
+        self.f[:] = 0.0
+        self.u_held[:] = 0.0
+        self.d_held[:] = 0.0
+        if self.struct.sensors is not None:
+            self.struct.sensors.reset()
         self.turbulence.reset(int(self.p["turbulence_seed"]))
         self.commands.clear()
         self.held, self.hold_reason, self.held_lambda = False, "", float("nan")
@@ -550,20 +597,25 @@ class PlantSimulator:
                     st.disc.prefetch(nxt)
             intensity = float(p["turbulence_intensity"])
             d = self.turbulence.block(n_sub) * intensity if intensity > 0 else np.zeros((n_sub, r))
-            v = np.empty(n2 + n_sub * (m + r))
+            nf = st.n_filter
+            v = np.empty(n2 + nf + n_sub * (m + r))
             v[:n2] = self.x
-            inputs = v[n2:].reshape(n_sub, m + r)
+            v[n2 : n2 + nf] = self.f
+            inputs = v[n2 + nf :].reshape(n_sub, m + r)
             inputs[:, :m] = U
             inputs[:, m:] = d
             with np.errstate(all="ignore"):
-                x = AB @ v
+                xf = AB @ v
+            x = xf[:n2]
             t1 = t0 + n_sub * dt_ns
-            if not np.isfinite(x).all():
+            if not np.isfinite(xf).all():
                 self._hold("the state would not be finite", t1)
             else:
                 w = np.abs(x[: self.n][self._wmask])
                 wmax = float(w.max()) if w.size else 0.0
                 self.x = x
+                self.f = xf[n2:]
+                self.u_held, self.d_held = U[-1].copy(), d[-1].copy()
                 self.stats.max_abs_w = wmax
                 if wmax > p["divergence_limit"]:
                     self._hold(f"max |w| = {wmax:.4g} m exceeds divergence_limit = {p['divergence_limit']:g} m", t1)

@@ -29,15 +29,21 @@ divisor of the state rate).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+from collections import OrderedDict
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.signal as ss
 
 from ..analysis.statespace import discretize, state_matrices
+from ..control.lqg import AntiAlias
+from ..interfaces.sensors import NOISE_KINDS, SensorDescription
 from ..model.panel import PanelModel
-from ..model.sensors import SensorModel
+from ..model.sensors import SensorLayoutError, SensorModel, sensor_matrices
+from ..settings import Setting
 
 
 @dataclass(frozen=True)
@@ -275,3 +281,190 @@ def simulate(model: PanelModel, lam: float, E: np.ndarray, F_d: np.ndarray, dist
         if not np.all(np.isfinite(x)):
             raise FloatingPointError(f"simulation diverged to a non-finite state at sample {k + 1}")
     return Record(np.arange(n_samples) * dt, X, Uh, Dh, cmds, x, u_held, d_held)
+
+
+# --------------------------------------------------------------------------------------------- plant chain
+
+#: ``sensors.layout`` value that switches the virtual sensors off
+NO_SENSORS = "none"
+
+
+def sensor_settings() -> dict[str, Setting]:
+    """The plant's sensor settings (ROS parameters ``sensors.*`` of the ``plant`` node; fixed at start:
+    sensors are glued to the panel)."""
+    return {
+        "sensors.layout": Setting("acc9", "sensor layout: an embedded name (acc4, acc9, acc16, strain9), a layout "
+                                  f"YAML file, or '{NO_SENSORS}' (no sensors topic)", read_only=True),
+        "sensors.noise": Setting(0.05, "sensor noise: a fraction of each channel's RMS response (noise_kind "
+                                 "relative) or the standard deviation in SI channel units (absolute)", lo=0.0,
+                                 read_only=True),
+        "sensors.noise_kind": Setting("relative", "how sensors.noise is given", choices=NOISE_KINDS, read_only=True),
+        "sensors.calibration_time": Setting(1.0, "relative noise: the channels' RMS response is measured over this "
+                                            "first part of the run (sim time, running estimate until then), then "
+                                            "fixed", "s", lo=0.0, lo_open=True, hi=3600.0, read_only=True),
+        "sensors.antialias_hz": Setting(0.0, "cutoff of the analog Butterworth anti-alias low-pass before sampling, "
+                                        "simulated exactly with the plant (0: none)", "Hz", lo=0.0, hi=1e6,
+                                        read_only=True),
+        "sensors.antialias_order": Setting(4, "order of the anti-alias low-pass", lo=1, hi=8, read_only=True),
+        "sensors.rate_divisor": Setting(1, "sample the sensors at every k-th state (stamps multiple of k state "
+                                        "periods; rate = publish_rate / k)", lo=1, hi=1000, read_only=True),
+        "sensors.seed": Setting(0, "seed of the sensor noise (re-seeded on reset)", lo=0, read_only=True),
+    }
+
+
+def sensors_enabled(p: Mapping[str, Any]) -> bool:
+    return str(p["sensors.layout"]).strip().lower() != NO_SENSORS
+
+
+def bind_layout(model: PanelModel, p: Mapping[str, Any]) -> SensorModel | None:
+    """The settings' layout bound to the panel (None: sensors off); raises SensorLayoutError."""
+    if not sensors_enabled(p):
+        return None
+    return sensor_matrices(model, str(p["sensors.layout"]).strip())
+
+
+def check_sensor_settings(model: PanelModel, merged: Mapping[str, Any], changed: Mapping[str, Any]) -> str | None:
+    """Reason the sensor settings are invalid for this panel, or None."""
+    if "sensors.layout" in changed:
+        try:
+            bind_layout(model, merged)
+        except SensorLayoutError as exc:
+            return f"sensors.layout: {exc}"
+    if merged["sensors.noise_kind"] == "relative" and merged["sensors.noise"] >= 10.0:
+        return f"sensors.noise: a relative noise of {merged['sensors.noise']:g} x the RMS response is not a sensor"
+    return None
+
+
+class SensorChain:
+    """The virtual sensors of a running plant: channel outputs, an exact analog anti-alias filter, sampling
+    by stamp, seeded noise with a running calibration.
+
+    Channels: ``y = C_x(lam) x + D_u u + D_f d`` at the sample instant (inputs held over the step ending
+    there, :func:`sensor_output`), or, with the filter, ``y = C_F f``: the filter states ``f`` are
+    driven by those channels in continuous time and integrated **exactly** with the plant —
+    :meth:`augment` gives the augmented continuous system (the plant's discretizer takes the matrix
+    exponential of it, so ``[x; f]`` advance together, zero-order hold on the inputs, nothing
+    approximated). This is the filter :class:`~panel_flutter_ros.control.lqg.AntiAlias` an LQG design
+    assumes. A sample is taken at the states stamped at multiples of ``rate_divisor`` state periods
+    (aligned with controller samples whose period is a multiple of it). Noise: white, Gaussian,
+    per channel (``numpy.random.default_rng(seed)``, re-seeded by :meth:`reset`); ``relative``:
+    ``noise`` x the RMS of each clean channel over the samples of the first ``calibration_s`` of the
+    run (a running estimate until then, fixed after; :attr:`calibrated`), ``absolute``: ``noise`` [SI].
+    """
+
+    def __init__(self, model: PanelModel, sensors: SensorModel, E: np.ndarray, F_d: np.ndarray, *,
+                 state_period_ns: int, rate_divisor: int = 1, noise_kind: str = "relative", noise: float = 0.0,
+                 calibration_s: float = 1.0, antialias_hz: float = 0.0, antialias_order: int = 4, seed: int = 0):
+        if noise_kind not in NOISE_KINDS:
+            raise ValueError(f"noise_kind must be one of {', '.join(NOISE_KINDS)}, got {noise_kind!r}")
+        if not (math.isfinite(noise) and noise >= 0):
+            raise ValueError(f"sensor noise must be >= 0, got {noise!r}")
+        self.model, self.sensors, self.E, self.F_d = model, sensors, np.asarray(E), np.asarray(F_d)
+        self.l = sensors.n_channels
+        self.n2 = 2 * model.n_dof
+        self.state_period_ns = int(state_period_ns)
+        self.rate_divisor = int(rate_divisor)
+        self.noise_kind, self.noise = noise_kind, float(noise)
+        self.calibration_s = float(calibration_s)
+        self.filter = AntiAlias(float(antialias_hz), int(antialias_order), self.l) if antialias_hz > 0 else None
+        self.n_filter = 0 if self.filter is None else self.filter.n_states
+        self._outputs: OrderedDict[float, SensorOutput] = OrderedDict()
+        m, r = self.E.shape[1], self.F_d.shape[1]
+        if self.filter is None:
+            out0 = self.output(0.0)
+        else:  # the samples are the filter outputs: y = C_F f on [x; f]
+            out0 = SensorOutput(np.hstack([np.zeros((self.l, self.n2)), self.filter.output(self.n_filter)]),
+                                np.zeros((self.l, m)), np.zeros((self.l, r)), math.nan)
+        rate = 1e9 / (self.state_period_ns * self.rate_divisor)
+        absolute = noise_kind == "absolute"
+        self._vs = VirtualSensors(sensors, out0, rate, noise_fraction=0.0 if absolute else self.noise,
+                                  noise_std=np.full(self.l, self.noise) if absolute else None, seed=int(seed))
+        self._sum_sq = np.zeros(self.l)
+        self._n_cal = 0
+        self._t_first: int | None = None
+        self.calibrated = absolute or self.noise == 0.0
+        if not absolute:
+            self._vs.calibrate(np.zeros(self.l))
+        self.samples = 0
+
+    # ..................................................................... matrices
+    def output(self, lam: float) -> SensorOutput:
+        """Unfiltered channel matrices at ``lam`` (cached: accelerations depend on K(lam), C(lam))."""
+        out = self._outputs.get(lam)
+        if out is None:
+            out = sensor_output(self.model, self.sensors, lam, self.E, self.F_d)
+            self._outputs[lam] = out
+            while len(self._outputs) > 64:
+                self._outputs.popitem(last=False)
+        return out
+
+    def augment(self, S: np.ndarray, B: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray]:
+        """The plant's continuous ``(S, B)`` (inputs ``[u; d]``) with the filter states appended."""
+        if self.filter is None:
+            return S, B
+        out = self.output(lam)
+        return self.filter.augment(S, B, out.Cx, np.hstack([out.Du, out.Df]))
+
+    # ..................................................................... sampling
+    def is_sample(self, t_ns: int) -> bool:
+        return t_ns % (self.state_period_ns * self.rate_divisor) == 0
+
+    def reset(self) -> None:
+        """Re-seed the noise (a plant reset); the calibration of a relative noise is kept (same sensors)."""
+        self._vs.rng = np.random.default_rng(self._vs.seed)
+
+    def sample(self, t_ns: int, x: np.ndarray, f: np.ndarray, u_held: np.ndarray, d_held: np.ndarray,
+               lam: float) -> np.ndarray | None:
+        """The channels (l,) [SI] at the state stamped ``t_ns`` (None: not a sensor sample). ``x`` the
+        state, ``f`` the filter states, ``u_held``/``d_held`` the inputs held over the step ending at
+        ``t_ns``, ``lam`` the lambda of the dynamics over that step."""
+        if not self.is_sample(t_ns):
+            return None
+        if self.filter is not None:
+            X = np.concatenate([x, f])[None]
+            clean = self._vs.output(X)[0]
+        else:
+            self._vs.set_output(self.output(lam))
+            X = x[None]
+            clean = self._vs.output(X, u_held[None], d_held[None])[0]
+        if not self.calibrated:
+            if self._t_first is None:
+                self._t_first = t_ns
+            if (t_ns - self._t_first) * 1e-9 >= self.calibration_s and self._n_cal:
+                self.calibrated = True  # fixed from here on
+            else:
+                self._sum_sq += clean * clean
+                self._n_cal += 1
+                self._vs.calibrate(np.sqrt(self._sum_sq / self._n_cal))
+        y = clean + self._vs.rng.standard_normal(self.l) * self._vs.noise_levels()
+        self.samples += 1
+        return y
+
+    @property
+    def noise_std(self) -> np.ndarray:
+        """Noise standard deviation per channel now in effect [SI]."""
+        return self._vs.noise_levels().copy()
+
+    def description(self, panel: str, generation: int = 0) -> SensorDescription:
+        layout = self.sensors.layout
+        return SensorDescription(
+            panel=panel, layout=layout.to_dict(), units=list(layout.units),
+            rate_hz=1e9 / (self.state_period_ns * self.rate_divisor), rate_divisor=self.rate_divisor,
+            state_period_s=self.state_period_ns * 1e-9, noise_kind=self.noise_kind, noise=self.noise,
+            noise_std=[float(v) for v in self.noise_std], calibrated=bool(self.calibrated),
+            calibration_s=self.calibration_s, antialias_hz=0.0 if self.filter is None else self.filter.cutoff_hz,
+            antialias_order=4 if self.filter is None else int(self.filter.order), seed=int(self._vs.seed),
+            generation=int(generation))
+
+
+def sensor_chain(model: PanelModel, p: Mapping[str, Any], E: np.ndarray, F_d: np.ndarray,
+                 state_period_ns: int) -> SensorChain | None:
+    """The chain the settings ``p`` ask for (None: sensors off); raises SensorLayoutError / ValueError."""
+    sm = bind_layout(model, p)
+    if sm is None:
+        return None
+    return SensorChain(model, sm, E, F_d, state_period_ns=state_period_ns, rate_divisor=int(p["sensors.rate_divisor"]),
+                       noise_kind=str(p["sensors.noise_kind"]), noise=float(p["sensors.noise"]),
+                       calibration_s=float(p["sensors.calibration_time"]),
+                       antialias_hz=float(p["sensors.antialias_hz"]), antialias_order=int(p["sensors.antialias_order"]),
+                       seed=int(p["sensors.seed"]))
