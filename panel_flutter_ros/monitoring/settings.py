@@ -14,11 +14,23 @@ from typing import Any
 from ..analysis.orientation import METRICS
 from ..model.factory import PANEL_SETTINGS
 from ..settings import Setting
+from .sensor_estimator import ANGLES
 from .warnings import Thresholds
 
-__all__ = ["ESTIMATORS", "MONITOR_SETTINGS", "check_monitor_settings", "thresholds_from"]
+__all__ = ["ESTIMATORS", "MONITOR_SETTINGS", "WARNING_SOURCES", "check_monitor_settings", "thresholds_from",
+           "warning_estimators"]
 
-ESTIMATORS = ("model", "data")
+ESTIMATORS = ("model", "data", "sensors")
+#: ``warning_source`` values and the estimators each combines (``both``: the model and the full-state data
+#: estimator, the suite's default before the sensors estimator; ``measured``: the model-free ones)
+WARNING_SOURCES: dict[str, tuple[str, ...]] = {
+    "both": ("model", "data"), "all": ESTIMATORS, "measured": ("data", "sensors"),
+    **{k: (k,) for k in ESTIMATORS}}
+
+
+def warning_estimators(source: str) -> tuple[str, ...]:
+    """The estimators a ``warning_source`` value combines."""
+    return WARNING_SOURCES[source]
 
 _TH = Thresholds()
 MONITOR_SETTINGS: dict[str, Setting] = {
@@ -47,9 +59,35 @@ MONITOR_SETTINGS: dict[str, Setting] = {
                         "turbulence)", lo=0, hi=1000),
     "data.max_bridge": Setting(10, "bridge up to this many dropped state samples; a longer gap restarts the "
                                "window", lo=0, hi=1000),
+    "sensors.enabled": Setting(True, "run the sensors estimator (output-only: streaming SSI-cov on the sensors topic, "
+                               "needs the plant's sensors/layout)"),
+    "sensors.update_rate": Setting(10.0, "sensors estimator identifications per second of sim time", "Hz", lo=0.1,
+                                   hi=1000.0),
+    "sensors.window": Setting(1.0, "sliding window of the sensors estimator", "s", lo=0.005, hi=60.0),
+    "sensors.block_rows": Setting(8, "block rows p of the SSI-cov Hankel matrix (lags 1..2p-1; model orders up to "
+                                  "min(p l - l, 32))", lo=2, hi=64),
+    "sensors.max_damping": Setting(0.45, "keep identified modes with damping ratio below this", lo=0.0, lo_open=True,
+                                   hi=1.0),
+    "sensors.min_damping": Setting(-0.05, "drop identified modes growing faster than this damping ratio", lo=-1.0,
+                                   hi=0.0),
+    "sensors.angle": Setting("serep", "angle of the sensors estimator: serep (mass-metric angle of the expansions on "
+                             "the first in-vacuo modes) or sensor (channel shapes, translation metric at the sensors)",
+                             choices=ANGLES),
+    "sensors.projection_modes": Setting(6, "SEREP basis: the first min(channels, this) in-vacuo modes", lo=2, hi=64),
+    "sensors.max_jump": Setting(0.15, "pair tracking: largest relative frequency change of a mode between updates",
+                                lo=0.0, lo_open=True, hi=1.0, hi_open=True),
+    "sensors.min_mac": Setting(0.5, "pair tracking: smallest MAC of a mode's channel shape between updates", lo=0.0,
+                               hi=1.0),
+    "sensors.max_misses": Setting(5, "pair tracking: start over after this many windows in a row missing the pair",
+                                  lo=1, hi=1000),
+    "sensors.max_bridge": Setting(10, "bridge up to this many dropped sensor samples; a longer gap restarts the window",
+                                  lo=0, hi=1000),
+    "sensors.persistence": Setting(3, "sensors estimator: updates in a row that must indicate a higher level before "
+                                   "it is raised", lo=1, hi=100),
     "angle_source": Setting("model", "estimator whose angle goes to monitor/angle", choices=ESTIMATORS),
-    "warning_source": Setting("both", "estimators whose levels make monitor/warning (the worst of them)",
-                              choices=("both", *ESTIMATORS)),
+    "warning_source": Setting("both", "estimators whose levels make monitor/warning (the worst of them): both (model "
+                              "and data), all, measured (data and sensors), model, data or sensors",
+                              choices=tuple(WARNING_SOURCES)),
     "warn_angle": Setting(_TH.warn_angle, "WARN below this orientation angle", "deg", lo=0.0, hi=90.0),
     "error_angle": Setting(_TH.error_angle, "ERROR below this orientation angle", "deg", lo=0.0, hi=90.0),
     "angle_hysteresis": Setting(_TH.angle_hysteresis, "a level clears when the angle is this far above its "
@@ -110,9 +148,10 @@ def check_monitor_settings(values: Mapping[str, Any], n_dof: int | None = None) 
         return str(exc)
     if n_dof is not None and int(values["data.rank"]) > 2 * n_dof:
         return f"data.rank: must be <= the state dimension {2 * n_dof}, got {values['data.rank']}"
-    if not (values["model.enabled"] or values["data.enabled"]):
-        return "at least one of model.enabled and data.enabled must stay true"
-    if not values["data.min_damping"] < values["data.max_damping"]:
-        return (f"data.min_damping ({values['data.min_damping']:g}) must be below data.max_damping "
-                f"({values['data.max_damping']:g})")
+    if not (values["model.enabled"] or values["data.enabled"] or values["sensors.enabled"]):
+        return "at least one of model.enabled, data.enabled and sensors.enabled must stay true"
+    for k in ("data", "sensors"):
+        if not values[f"{k}.min_damping"] < values[f"{k}.max_damping"]:
+            return (f"{k}.min_damping ({values[f'{k}.min_damping']:g}) must be below {k}.max_damping "
+                    f"({values[f'{k}.max_damping']:g})")
     return None
