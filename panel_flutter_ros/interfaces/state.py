@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DOF_UNITS", "JointReader", "StateReader", "StateSample", "dof_unit", "finite_array", "stamp_to_ns"]
+__all__ = ["DOF_UNITS", "JointReader", "PlantSample", "StateReader", "StateSample", "dof_unit", "finite_array",
+           "stamp_to_ns"]
 
 #: SI unit of each DOF kind (the label suffix after the dot)
 DOF_UNITS = {"w": "m", "wx": "rad", "wy": "rad", "wxy": "1/m"}
@@ -180,3 +181,15 @@ class StateReader(JointReader):
             return None
         t_ns, (W, Wd), duplicate = r
         return StateSample(t_ns, W, Wd, duplicate)
+
+
+@dataclass(frozen=True)
+class PlantSample:
+    """What a plant offers an in-process controller at one instant (``plant_controller``): the stamp [ns],
+    the state ``x = [W; W']``, the sensor channels [SI] when this stamp is a sensor sample (else None) and
+    the dynamic pressure q [Pa] in effect."""
+
+    t_ns: int
+    x: np.ndarray
+    sensors: np.ndarray | None = None
+    q_pa: float = float("nan")

@@ -26,6 +26,18 @@ design is accepted at once and designed in the background — the old gain stays
 new one is ready, then both are swapped atomically. A design that fails (e.g. the Riccati solver's
 reason) is reported on /diagnostics and /rosout and the parameters revert to the active design's.
 Service ``~/enable`` (std_srvs/SetBool) sets ``enabled``.
+
+**Output feedback** (``feedback: lqg``, fixed at start; :mod:`panel_flutter_ros.control.output_feedback`):
+the controller then runs on the sensor channels only — it does not subscribe to ``state``. It subscribes
+``sensors`` (sensor_msgs/JointState, :mod:`panel_flutter_ros.interfaces.sensors`; every sample, in order),
+``sensors/layout`` (the plant's latched description: the channels, kinds, positions, anti-alias filter and
+sample timing must be those the design assumes — ``lqg.sensors``, ``lqg.antialias_*``, ``sample_time``,
+``controller_period_samples`` — else it sends nothing and reports ERROR) and ``dynamic_pressure`` (the
+filter's model follows the measured lambda, ``lqg.schedule``). The LQG (Kalman filter + LQR, the loop
+delay predicted over) steps exactly once per controller sample in order, restarts from a zero estimate
+after a missing sample, and answers each sensor sample with a ``piezo_command`` echoing its stamp (the
+stamp of the state it was taken at). ``controller/design`` then describes the LQG (``feedback: lqg``);
+the predicted boundary is the full-plant LQG loop's (background, about a minute).
 """
 
 from __future__ import annotations
@@ -39,7 +51,7 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool
 
@@ -56,17 +68,30 @@ from ..control.feedback import (
     parse_actuators,
     summarize,
 )
+from ..control.lqg import lqg_stable_window
 from ..control.lqr import LqrError
+from ..control.output_feedback import (
+    LQG_DESIGN_SETTINGS,
+    OutputFeedback,
+    OutputFeedbackLaw,
+    lqg_problem,
+    lqg_settings,
+    output_feedback_from_settings,
+    summarize_lqg,
+)
 from ..interfaces import topics
 from ..interfaces.command import PiezoCommand
 from ..interfaces.design import DesignSummary
+from ..interfaces.flight import FlightTimeline
 from ..interfaces.levels import Level
-from ..interfaces.state import StateReader
+from ..interfaces.sensors import SensorDescription, SensorDescriptionError, SensorReader
+from ..interfaces.state import PlantSample, StateReader
 from ..model.factory import PANEL_SETTINGS, model_from_settings
+from ..sim.turbulence import disturbance_matrix
 from .diagnostics import Diagnostics
-from .messages import command_msg, design_msg
+from .messages import command_msg, design_msg, flight_from_msg, sensor_description_from_msg
 from .params import ParameterError, declare_params, overrides_list
-from .qos import COMMAND_QOS, LATCHED_QOS, LATEST_QOS
+from .qos import COMMAND_QOS, LATCHED_QOS, LATEST_QOS, STATE_QOS
 from .runtime import BackgroundWorker, StartupError, run_node
 
 __all__ = ["ControllerNode", "main"]
@@ -107,8 +132,10 @@ class ControllerNode(Node):
         self._lock = threading.Lock()
         self._summary_lock = threading.Lock()
         self._reverting = False
-        self.params = declare_params(self, controller_settings(self.model, self.lambda_coalescence),
-                                     validate=self._validate, apply=self._apply)
+        self.output_law: OutputFeedbackLaw | None = None
+        self.params = declare_params(self, {**controller_settings(self.model, self.lambda_coalescence),
+                                            **lqg_settings(self.model)},
+                                     validate=self._validate_with_lqg, apply=self._apply)
         p = self.params.as_dict()
         try:
             gain = design_from_settings(self.model, p)
@@ -134,7 +161,9 @@ class ControllerNode(Node):
         self.reader = StateReader(self.labels)
         self._pub_cmd = self.create_publisher(Float64MultiArray, topics.PIEZO_COMMAND.name, COMMAND_QOS)
         self._pub_design = self.create_publisher(String, topics.CONTROLLER_DESIGN.name, LATCHED_QOS)
-        if subscribe_state:  # else a plant in this process calls answer() (plant_controller)
+        self._init_output_feedback(p, subscribe_state)
+        # else a plant in this process calls answer() (plant_controller); output feedback needs no state
+        if subscribe_state and self.output_law is None:
             self.create_subscription(JointState, topics.STATE.name, self._on_state, LATEST_QOS)
         self.create_service(SetBool, "~/enable", self._srv_enable)
         self.diag = Diagnostics(self, hardware_id=self.model.config.name)
@@ -146,6 +175,8 @@ class ControllerNode(Node):
         if p["predict_boundary"]:
             self._pool.submit(self._predict_open)
             self._start_prediction(gain, self._generation)
+        if self.output_law is not None:
+            self.get_logger().info(f"output feedback: {self.output_law.feedback.describe()}")
         self.get_logger().info(
             f"LQR on {self.model.config.name}: {design.layout.n_patches} patches ({design.layout.describe()}), "
             f"lambda_design={design.lambda_design:g}, q={design.q:g}, r={design.r:g}, {design.modes} modes, "
@@ -178,7 +209,11 @@ class ControllerNode(Node):
         if any(k in changed for k in DESIGN_SETTINGS):
             values = dict(merged)
             self._pool.submit(self._redesign, values)
+        elif self.output_law is not None and any(k in changed for k in LQG_DESIGN_SETTINGS):
+            self._pool.submit(self._redesign, dict(merged))
         self.law.swap(enabled=bool(merged["enabled"]), v_max=float(merged["v_max"]))
+        if self.output_law is not None:
+            self.output_law.swap(enabled=bool(merged["enabled"]), v_max=float(merged["v_max"]))
         if "state_timeout" in changed:
             self._watchdog.cancel()
             self.destroy_timer(self._watchdog)
@@ -195,6 +230,9 @@ class ControllerNode(Node):
 
     def _redesign(self, values: dict[str, Any]) -> None:
         """Design in the background; swap it in when ready, or revert the parameters on failure."""
+        if self.output_law is not None:
+            self._redesign_output(values)
+            return
         try:
             gain, error = design_from_settings(self.model, values), None
         except (LqrError, ValueError) as exc:
@@ -231,6 +269,9 @@ class ControllerNode(Node):
             self._reverting = False
 
     def _start_prediction(self, gain: DelayedGain, gen: int) -> None:
+        if self.output_law is not None:
+            self._start_prediction_output(self.output_law.feedback, gen)
+            return
         if gen in self._closed:
             return
         self._closed[gen] = (None, "pending", "")
@@ -276,6 +317,8 @@ class ControllerNode(Node):
     def summary(self, p: dict | None = None) -> DesignSummary:
         """The design summary published on ``controller/design``."""
         p = self.params.as_dict() if p is None else p
+        if self.output_law is not None:
+            return self._summary_output(p)
         with self._lock:
             gain, gen = self.gain, self._generation
         closed, status, note = self._closed.get(gen, (None, "off" if not p["predict_boundary"] else "pending", ""))
@@ -311,7 +354,19 @@ class ControllerNode(Node):
     def answer(self, t_ns: int, x: np.ndarray) -> np.ndarray | None:
         """The voltages [V] (n_patches,) answering the plant's state ``x`` stamped ``t_ns`` (also published on
         ``piezo_command``), or None when it is not a controller sample. For a plant in the same process."""
+        if self.output_law is not None:
+            return None  # output feedback answers sensor samples (answer_sample)
         return self._answer(int(t_ns), x, time.perf_counter())
+
+    def answer_sample(self, sample: PlantSample) -> np.ndarray | None:
+        """As :meth:`answer` for a plant in the same process (``plant_controller``): state feedback answers the
+        state, output feedback the sensor sample taken with it (None: no sensor sample at that stamp)."""
+        if self.output_law is None:
+            return self._answer(int(sample.t_ns), sample.x, time.perf_counter())
+        if sample.sensors is None:
+            return None
+        return self._answer_sensors(int(sample.t_ns), np.asarray(sample.sensors, float),
+                                    self._lambda_of_q(sample.q_pa), time.perf_counter())
 
     def _answer(self, t_ns: int, x: np.ndarray, t0: float) -> np.ndarray | None:
         self._track_period(t_ns)
@@ -375,11 +430,238 @@ class ControllerNode(Node):
                          lambda_cr_open=self.lambda_cr_open, lambda_cr_closed=closed, prediction=status,
                          states_accepted=self.reader.accepted, states_rejected=self.reader.rejected,
                          compute_us=self._compute_us)
-        if self._stale:
+        self._output_diagnostics()
+        if self.output_law is not None and self._sensor_problem:
+            self.diag.set_status(Level.ERROR, f"no commands: {self._sensor_problem}")
+        elif self._stale:
             self.diag.set_status(Level.WARN, "state stale: no commands" if self._last_state_wall is not None
                                  else "waiting for state")
         else:
             self.diag.set_status(Level.OK, "running" + ("" if law.enabled else " (disabled: zero volts)"))
+
+    # ------------------------------------------------------------------ output feedback (feedback: lqg)
+    def _validate_with_lqg(self, merged: dict, changed: dict) -> str | None:
+        reason = self._validate(merged, changed)
+        if reason is None and merged["feedback"] == "lqg" and any(k in changed for k in (*LQG_DESIGN_SETTINGS,
+                                                                                        "feedback", "lqg.sensors")):
+            reason = lqg_problem(self.model, merged)
+        return reason
+
+    def _turbulence_loads(self, p: dict[str, Any]) -> np.ndarray:
+        return disturbance_matrix(self.model, int(p["lqg.turbulence_modes"]))
+
+    def _init_output_feedback(self, p: dict[str, Any], subscribe: bool) -> None:
+        """Design the LQG and subscribe its inputs (``feedback: lqg``); nothing for state feedback."""
+        self._sensor_problem = "waiting for the plant's sensors/layout"
+        self._sensor_description: SensorDescription | None = None
+        self._closed_output: dict[int, tuple[float | None, str, str]] = {}
+        self._last_answer: tuple[int, np.ndarray] | None = None
+        self._schedule_pool: BackgroundWorker | None = None
+        self.flight = FlightTimeline()
+        if p["feedback"] != "lqg":
+            return
+        try:
+            fb = output_feedback_from_settings(self.model, p, self._turbulence_loads(p))
+        except (LqrError, ValueError) as exc:
+            raise ParameterError(f"LQG design failed: {exc}") from None
+        self._schedule_pool = BackgroundWorker("controller-lqg-schedule")
+        self._design_values = {k: p[k] for k in LQG_DESIGN_SETTINGS}
+        self.output_law = OutputFeedbackLaw(fb, enabled=bool(p["enabled"]), v_max=float(p["v_max"]),
+                                            prefetch=self._prefetch)
+        self.sensor_reader = SensorReader(fb.sensors.channel_names)
+        if subscribe:  # a plant in this process hands the samples to answer_sample (plant_controller)
+            # every sample, in order: the filter's recursion must see each one (a late answer misses its slot,
+            # a skipped sample restarts the estimate)
+            self.create_subscription(JointState, topics.SENSORS.name, self._on_sensors, STATE_QOS)
+        self.create_subscription(String, topics.SENSOR_LAYOUT.name, self._on_sensor_layout, LATCHED_QOS)
+        self.create_subscription(FluidPressure, topics.DYNAMIC_PRESSURE.name, self._on_flight, STATE_QOS)
+
+    def _prefetch(self, fb: OutputFeedback, lam: float) -> None:
+        """Prepare the neighbouring grid designs of a scheduled filter in the background (same designs as on demand)."""
+        if self._schedule_pool is None or not math.isfinite(lam) or fb.schedule_step is None:
+            return
+        for d in (fb.schedule_step, -fb.schedule_step):
+            if not fb.cached(lam + d) and self._schedule_pool.pending() < 4:
+                self._schedule_pool.submit(fb.design_at, lam + d)
+
+    def _lambda_of_q(self, q_pa: float) -> float:
+        return self.model.aero.parameter_from_q(q_pa) if math.isfinite(q_pa) else math.nan
+
+    def _on_flight(self, msg: FluidPressure) -> None:
+        sample = flight_from_msg(msg)
+        if not math.isfinite(sample.q_pa) or sample.q_pa < 0:
+            self.diag.event("bad_flight_condition", f"dynamic_pressure q = {sample.q_pa!r} Pa; ignored")
+            return
+        if not self.flight.add(sample):
+            self.flight = FlightTimeline()  # older than the newest: a restarted plant
+            self.flight.add(sample)
+
+    def _on_sensor_layout(self, msg: String) -> None:
+        try:
+            desc = sensor_description_from_msg(msg)
+        except SensorDescriptionError as exc:
+            self._sensor_problem = f"sensors/layout not usable: {exc}"
+            self.diag.event("bad_sensor_layout", self._sensor_problem, level=Level.ERROR)
+            return
+        self._sensor_description = desc
+        problem = self._sensor_mismatch(desc)
+        if problem != self._sensor_problem:
+            if problem:
+                self.diag.event("sensor_mismatch", problem, level=Level.ERROR)
+                self.get_logger().error(f"LQG: {problem}: no commands")
+            else:
+                self.get_logger().info(f"LQG: the plant's sensors match the design ({desc.describe()})")
+        self._sensor_problem = problem
+
+    def _sensor_mismatch(self, desc: SensorDescription) -> str:
+        """Why the described sensors are not those the LQG is designed for ('' when they are)."""
+        fb = self.output_law.feedback
+        mine = fb.sensors.layout
+        theirs = {c.get("name"): c for c in desc.channels}
+        if desc.channel_names != mine.channel_names:
+            return (f"the plant's sensors {desc.layout_name} ({', '.join(desc.channel_names[:4])}, ...) are not the "
+                    f"LQG's {mine.name} ({', '.join(mine.channel_names[:4])}, ...)")
+        for sensor in mine.sensors:
+            c = theirs[sensor.name]
+            same = (c.get("kind") == sensor.kind and math.isclose(float(c.get("x", math.nan)), sensor.x, abs_tol=1e-9)
+                    and math.isclose(float(c.get("y", math.nan)), sensor.y, abs_tol=1e-9))
+            if sensor.kind == "strain":
+                same = same and math.isclose(float(c.get("direction_deg", 0.0)), sensor.direction_deg, abs_tol=1e-9) \
+                    and c.get("surface", "top") == sensor.surface
+            if not same:
+                return f"sensor {sensor.name!r}: the plant's {c} is not the LQG's {sensor}"
+        aa = fb.base.antialias
+        want = (0.0, 0) if aa is None else (float(aa.cutoff_hz), int(aa.order))
+        have = (float(desc.antialias_hz), int(desc.antialias_order) if desc.antialias_hz > 0 else 0)
+        if not (math.isclose(want[0], have[0], rel_tol=1e-9) and want[1] == have[1]):
+            return (f"anti-alias filter: the plant's sensors have {have[0]:g} Hz order {have[1]}, the LQG assumes "
+                    f"{want[0]:g} Hz order {want[1]} (lqg.antialias_hz / lqg.antialias_order)")
+        t = fb.timing
+        if not math.isclose(desc.state_period_s, t.state_period, rel_tol=1e-9):
+            return (f"the plant's state period is {desc.state_period_s:g} s, the LQG's sample_time "
+                    f"{t.state_period:g} s")
+        if t.controller_period_samples % desc.rate_divisor:
+            return (f"sensor samples come every {desc.rate_divisor} states but the LQG needs one every "
+                    f"{t.controller_period_samples} (controller_period_samples a multiple of sensors.rate_divisor)")
+        return ""
+
+    def _on_sensors(self, msg: JointState) -> None:
+        t0 = time.perf_counter()
+        s = self.sensor_reader.parse(msg)
+        if s is None:
+            self.diag.event(f"bad_sensors_{self.sensor_reader.error_kind}", self.sensor_reader.error)
+            return
+        if self.sensor_reader.notice:
+            self.diag.event("time_jump", self.sensor_reader.notice)
+        if s.duplicate:  # a lock-step re-send: the recursion must not step twice; re-send the answer
+            last = self._last_answer
+            if last is not None and last[0] == s.t_ns:
+                self._publish_command(last[1], s.t_ns)
+            return
+        q = self.flight.at(s.t_ns)
+        self._answer_sensors(s.t_ns, s.y, self._lambda_of_q(q), t0)
+
+    def _answer_sensors(self, t_ns: int, y: np.ndarray, lam: float, t0: float) -> np.ndarray | None:
+        self._last_state_wall = time.monotonic()
+        self._stale = False
+        if self._sensor_problem:
+            return None  # not the sensors the design assumes: no commands (the plant falls back to 0 V)
+        try:
+            u = self.output_law.command(y, t_ns, lam)
+        except ValueError as exc:
+            self.diag.event("bad_sensors", str(exc))
+            return None
+        if u is None:
+            return None
+        self._last_answer = (t_ns, u)
+        if not self._publish_command(u, t_ns):
+            return None
+        self._compute_us = 0.9 * self._compute_us + 0.1 * (time.perf_counter() - t0) * 1e6
+        return u
+
+    def _publish_command(self, u: np.ndarray, t_ns: int) -> bool:
+        try:
+            self._pub_cmd.publish(command_msg(PiezoCommand(u, t_ns)))
+        except Exception:
+            if self.context.ok():
+                raise
+            return False  # SIGINT shut the context down under this callback
+        self.commands += 1
+        return True
+
+    def _redesign_output(self, values: dict[str, Any]) -> None:
+        try:
+            fb, error = output_feedback_from_settings(self.model, values, self._turbulence_loads(values)), None
+        except (LqrError, ValueError) as exc:
+            fb, error = None, str(exc)
+        if fb is None:
+            self.diag.event("design_failed", f"LQG design failed, the previous design stays active: {error}",
+                            level=Level.ERROR)
+            self.get_logger().error(f"LQG design failed, the previous design stays active: {error}")
+            self._revert()
+            return
+        with self._lock:
+            self._generation += 1
+            gen = self._generation
+            self._design_values = {k: values[k] for k in LQG_DESIGN_SETTINGS}
+            self.output_law.swap(fb)
+        if self._sensor_description is not None:
+            self._on_sensor_layout(String(data=self._sensor_description.to_json()))
+        self.get_logger().info(f"new LQG design: {fb.describe()} ({fb.base.design_time_s * 1e3:.0f} ms)")
+        if self.params["predict_boundary"]:
+            self._start_prediction_output(fb, gen)
+        self._publish_summary()
+
+    def _start_prediction_output(self, fb: OutputFeedback, gen: int) -> None:
+        if gen in self._closed_output:
+            return
+        self._closed_output[gen] = (None, "pending", "")
+        self._pool.submit(self._predict_output, fb, gen)
+
+    def _predict_output(self, fb: OutputFeedback, gen: int) -> None:
+        """The stable lambda interval of the full plant with this LQG (sampled, delayed, spillover included)."""
+        try:
+            rng = lqg_stable_window(self.model, fb.schedule())
+            if not rng.stable:
+                result = (0.0, "unstable_at_start", "the LQG loop is not stable anywhere in the scanned range")
+            elif not rng.from_zero:
+                result = (0.0, "unstable_at_start", f"LQG loop unstable at lambda = 0 ({rng.describe()})")
+            elif rng.hi is None:
+                result = (None, "stable", f"stable up to {rng.lam_max:.6g}")
+            else:
+                result = (float(rng.hi), "done", rng.describe())
+        except Exception as exc:
+            result = (None, "failed", str(exc))
+        self._closed_output[gen] = result
+        if gen == self._generation:
+            self._publish_summary()
+            self.get_logger().info(f"LQG loop: {result[2] or result[1]}"
+                                   + (f"; boundary {result[0]:.6g}" if result[1] == "done" else ""))
+
+    def _summary_output(self, p: dict[str, Any]) -> DesignSummary:
+        law = self.output_law
+        with self._lock:
+            fb, gen = law.feedback, self._generation
+        closed, status, note = self._closed_output.get(gen, (None, "off" if not p["predict_boundary"] else "pending",
+                                                             ""))
+        return summarize_lqg(self.model, fb, enabled=law.enabled, v_max=law.v_max, generation=gen,
+                             state_period=fb.timing.state_period, lambda_cr_open=self.lambda_cr_open,
+                             lambda_cr_closed=closed, prediction=status, prediction_note=note,
+                             lambda_coalescence=self.lambda_coalescence, saturations=law.saturations,
+                             patch_saturations=[int(c) for c in law.patch_saturations])
+
+    def _output_diagnostics(self) -> None:
+        law = self.output_law
+        if law is None:
+            self.diag.update(feedback="state")
+            return
+        fb = law.feedback
+        self.diag.update(feedback="lqg", lqg=fb.describe(), lqg_modes=fb.base.lqr.modes, lqg_q=fb.base.lqr.q,
+                         lqg_filter_lambda=law.lambda_model, lqg_gaps=law.gaps, lqg_restarts=law.restarts,
+                         lqg_saturations=law.saturations, lqg_nonfinite=law.nonfinite,
+                         lqg_schedule_failures=fb.failures, sensors_accepted=self.sensor_reader.accepted,
+                         sensors_rejected=self.sensor_reader.rejected,
+                         sensors_problem=self._sensor_problem or "none")
 
     # ------------------------------------------------------------------ services
     def _srv_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
@@ -391,6 +673,8 @@ class ControllerNode(Node):
 
     def destroy_node(self) -> None:
         self._pool.shutdown()
+        if getattr(self, "_schedule_pool", None) is not None:
+            self._schedule_pool.shutdown()
         if hasattr(self, "diag"):
             self.diag.destroy()
         super().destroy_node()

@@ -13,10 +13,12 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from ..interfaces.command import AppliedCommand, PiezoCommand
 from ..interfaces.design import DesignSummary
 from ..interfaces.flight import FlightSample
+from ..interfaces.sensors import SensorDescription
 from ..interfaces.state import stamp_to_ns
 
-__all__ = ["AppliedMessage", "StateMessage", "applied_from_msg", "command_from_msg", "command_msg", "design_from_msg",
-           "design_msg", "flight_from_msg", "flight_msg", "ns_to_stamp", "stamp_to_ns"]
+__all__ = ["AppliedMessage", "SensorMessage", "StateMessage", "applied_from_msg", "command_from_msg", "command_msg",
+           "design_from_msg", "design_msg", "flight_from_msg", "flight_msg", "ns_to_stamp",
+           "sensor_description_from_msg", "sensor_description_msg", "stamp_to_ns"]
 
 
 def ns_to_stamp(ns: int, msg: TimeMsg | None = None) -> TimeMsg:
@@ -45,6 +47,30 @@ class StateMessage:
         self.msg.position = _as_double_array(W)
         self.msg.velocity = _as_double_array(Wd)
         return self.msg
+
+
+class SensorMessage:
+    """Builds the ``sensors`` JointState (channel names set once, ``position`` the values [SI], ``velocity``
+    and ``effort`` empty; the message object reused)."""
+
+    def __init__(self, channel_names: Sequence[str], frame_id: str = ""):
+        self.msg = JointState()
+        self.msg.name = list(channel_names)
+        self.msg.header.frame_id = frame_id
+
+    def fill(self, t_ns: int, y: np.ndarray) -> JointState:
+        ns_to_stamp(t_ns, self.msg.header.stamp)
+        self.msg.position = _as_double_array(y)
+        return self.msg
+
+
+def sensor_description_msg(desc: SensorDescription) -> String:
+    return String(data=desc.to_json())
+
+
+def sensor_description_from_msg(msg: String) -> SensorDescription:
+    """Raises :class:`~panel_flutter_ros.interfaces.sensors.SensorDescriptionError` with the reason."""
+    return SensorDescription.from_json(msg.data)
 
 
 def command_msg(cmd: PiezoCommand, msg: Float64MultiArray | None = None) -> Float64MultiArray:

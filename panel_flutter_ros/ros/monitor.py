@@ -7,10 +7,13 @@ intake) and publishes what it returns.
 
 Subscribes (relative names, default namespace ``/panel``): ``state`` (sensor_msgs/JointState),
 ``dynamic_pressure`` (sensor_msgs/FluidPressure, q [Pa], stamped), ``controller/design``
-(std_msgs/String JSON DesignSummary, latched). Publishes:
+(std_msgs/String JSON DesignSummary, latched), ``sensors`` (sensor_msgs/JointState, the sensor channels)
+and ``sensors/layout`` (std_msgs/String JSON SensorDescription, latched) for the output-only ``sensors``
+estimator (sensor samples before their description, with unknown channel names, a wrong count or NaN
+are counted on /diagnostics and ignored). Publishes:
 
 * ``monitor/angle`` std_msgs/Float64 [deg] — the estimator named by ``angle_source``;
-  ``monitor/angle_model``, ``monitor/angle_data`` — each estimator;
+  ``monitor/angle_model``, ``monitor/angle_data``, ``monitor/angle_sensors`` — each estimator;
 * ``monitor/warning`` diagnostic_msgs/DiagnosticStatus, latched, on every change of the combined
   level, the reason in ``message``; nothing before the first estimate (a restarted monitor does not
   replace a latched WARN by an uninformed OK); STALE while no state arrives for ``stale_timeout``;
@@ -43,6 +46,7 @@ from ..control.actuators import piezo_coefficient
 from ..interfaces import topics
 from ..interfaces.design import DesignError
 from ..interfaces.levels import Level
+from ..interfaces.sensors import SensorDescriptionError, SensorReader
 from ..interfaces.state import StateReader
 from ..model.factory import model_from_settings
 from ..monitoring.pipeline import (
@@ -56,7 +60,7 @@ from ..monitoring.pipeline import (
 from ..monitoring.settings import ESTIMATORS, MONITOR_SETTINGS, check_monitor_settings
 from ..settings import Setting
 from .diagnostics import Diagnostics, level_byte
-from .messages import applied_from_msg, design_from_msg, flight_from_msg
+from .messages import applied_from_msg, design_from_msg, flight_from_msg, sensor_description_from_msg
 from .params import ParameterError, declare_params, overrides_list
 from .qos import LATCHED_QOS, STATE_QOS, WARNING_QOS
 from .runtime import StartupError, run_node
@@ -164,6 +168,7 @@ class MonitorNode(Node):
         self.create_subscription(String, topics.CONTROLLER_DESIGN.name, self._on_design, LATCHED_QOS)
         self._c_p = piezo_coefficient(self._model.config)
         self.create_subscription(JointState, topics.APPLIED_COMMAND.name, self._on_applied, STATE_QOS)
+        self._init_sensors(state_qos)
         self._diag = _MonitorDiagnostics(self, period=float(p["diagnostics_period"]),
                                          hardware_id=self._model.config.name, stamp=self._diag_stamp_ns)
         self._diag.set_status(Level.OK, "waiting for state")
@@ -233,6 +238,55 @@ class MonitorNode(Node):
             return
         self._post("applied", sample)
 
+    # ------------------------------------------------------------------ sensors (output-only estimator)
+    def _init_sensors(self, qos: QoSProfile) -> None:
+        self._sensor_reader: SensorReader | None = None
+        self._sensor_samples = 0
+        self._sensors_early = 0  # samples before a description
+        self._recv_wall_sensors: deque[tuple[int, float]] = deque(maxlen=20000)
+        self._sensor_index = 0
+        self.create_subscription(JointState, topics.SENSORS.name, self._on_sensors, qos)
+        self.create_subscription(String, topics.SENSOR_LAYOUT.name, self._on_sensor_layout, LATCHED_QOS)
+
+    def _on_sensor_layout(self, msg: String) -> None:
+        try:
+            desc = sensor_description_from_msg(msg)
+        except SensorDescriptionError as exc:
+            self._diag.event("bad_sensor_layout", f"sensors/layout: {exc}")
+            return
+        if self._sensor_reader is None or self._sensor_reader.labels != desc.channel_names:
+            self._sensor_reader = SensorReader(desc)
+        self._post("sensor_layout", desc)
+
+    def _on_sensors(self, msg: JointState) -> None:
+        recv = time.monotonic()
+        reader = self._sensor_reader
+        if reader is None:
+            self._sensors_early += 1
+            self._diag.event("sensors_without_layout", "sensors sample before the sensors/layout description: ignored")
+            return
+        s = reader.parse(msg)
+        if s is None:
+            self._diag.event(f"sensors_{reader.error_kind or 'bad'}", reader.error)
+            return
+        if reader.notice:
+            self._diag.event("time_jump", reader.notice)
+            if self._states == 0:  # no state stream to tell: the sensors' clock restarted
+                self._post("restart", None)
+        if s.duplicate:
+            return
+        self._last_state_wall = recv
+        self._sensor_samples += 1
+        self._post("sensors", (s.t_ns, s.y, recv))
+
+    def _recv_of_sensor(self, index: int) -> float | None:
+        for i, w in reversed(self._recv_wall_sensors):
+            if i == index:
+                return w
+            if i < index:
+                break
+        return None
+
     def _on_design(self, msg: String) -> None:
         try:
             design = design_from_msg(msg)
@@ -267,12 +321,21 @@ class MonitorNode(Node):
         pipe = self.pipeline
         T: list[int] = []
         X: list[np.ndarray] = []
+        TS: list[int] = []
+        Y: list[np.ndarray] = []
 
         def flush() -> None:
             if T:
                 pipe.feed(T, np.asarray(X))
                 T.clear()
                 X.clear()
+            if TS:
+                try:
+                    pipe.feed_sensors(TS, np.asarray(Y))
+                except ValueError as exc:  # samples of another description than the pipeline's
+                    self._diag.event("sensors_rejected", f"sensor samples not fed: {exc}")
+                TS.clear()
+                Y.clear()
 
         for kind, payload in items:
             if kind == "state":
@@ -281,8 +344,16 @@ class MonitorNode(Node):
                 T.append(t_ns)
                 X.append(x)
                 continue
+            if kind == "sensors":
+                t_ns, y, recv = payload
+                self._recv_wall_sensors.append((pipe.sensors_received + len(TS), recv))
+                TS.append(t_ns)
+                Y.append(y)
+                continue
             flush()
-            if kind == "flight":
+            if kind == "sensor_layout":
+                pipe.set_sensors(payload)
+            elif kind == "flight":
                 pipe.add_flight(payload)
             elif kind == "applied":
                 pipe.add_applied(payload)
@@ -317,7 +388,7 @@ class MonitorNode(Node):
             if u.estimator == src:
                 self._pub_angle.publish(msg)
             self._history[u.estimator].append(u.estimate)
-            recv = self._recv_of(u.index)
+            recv = self._recv_of(u.index) if u.stream == "state" else self._recv_of_sensor(u.index)
             if recv is not None:
                 self.latency_ms[u.estimator].append(1e3 * (now - recv))
         for ch in out.changes:
@@ -437,6 +508,8 @@ class MonitorNode(Node):
             kv.append(KeyValue(key="update_latency_ms_p99", value=_fmt(_percentile(self.latency_ms[name], 99))))
             if name == "model":
                 kv.append(KeyValue(key="eigen_analyses", value=str(pipe.model_estimator.evaluations)))
+            elif name == "sensors":
+                kv += self._sensor_status_values()
             else:
                 d = pipe.data_estimator
                 kv += [KeyValue(key="window_fill", value=_fmt(d.fill)),
@@ -456,6 +529,27 @@ class MonitorNode(Node):
         out.append(warn)
         return out
 
+    def _sensor_status_values(self) -> list[KeyValue]:
+        pipe = self.pipeline
+        reader = self._sensor_reader
+        desc = pipe.sensor_description
+        kv = [KeyValue(key="sensors", value="none" if desc is None else desc.describe()),
+              KeyValue(key="samples_accepted", value=str(self._sensor_samples)),
+              KeyValue(key="samples_rejected", value=str(0 if reader is None else reader.rejected)),
+              KeyValue(key="samples_before_layout", value=str(self._sensors_early))]
+        if reader is not None:
+            kv += [KeyValue(key=f"rejected_{k}", value=str(v)) for k, v in sorted(reader.rejected_by_kind.items())]
+            if reader.error:
+                kv.append(KeyValue(key="last_rejection", value=reader.error))
+        est = pipe.sensor_estimator
+        if est is not None:
+            kv += [KeyValue(key="window_fill", value=_fmt(est.fill)),
+                   KeyValue(key="window_s", value=_fmt(float(pipe.settings["sensors.window"]))),
+                   KeyValue(key="angle", value=str(pipe.settings["sensors.angle"])),
+                   KeyValue(key="gaps", value=str(est.gaps)), KeyValue(key="bridged_samples", value=str(est.bridged)),
+                   KeyValue(key="tracker_restarts", value=str(est.tracker.restarts))]
+        return kv
+
     # ------------------------------------------------------------------ introspection (tests, demo, bench)
     @property
     def level(self) -> Level | None:
@@ -473,11 +567,15 @@ class MonitorNode(Node):
     def data_estimator(self):
         return self.pipeline.data_estimator
 
+    @property
+    def sensor_estimator(self):
+        return self.pipeline.sensor_estimator
+
     def last_estimate(self, name: str):
         return self.pipeline.last[name]
 
     def history(self, name: str) -> list:
-        """Recent estimates of ``model`` or ``data`` (oldest first, up to 100 000)."""
+        """Recent estimates of ``model``, ``data`` or ``sensors`` (oldest first, up to 100 000)."""
         return list(self._history[name])
 
     def estimator_level(self, name: str) -> Level:

@@ -13,6 +13,10 @@ Topics (relative names, default namespace ``/panel``; :mod:`panel_flutter_ros.in
   the non-dimensional parameter, for dashboards);
 * publishes ``/clock`` (rosgraph_msgs/Clock) at ``clock_rate`` when ``publish_clock``;
 * publishes ``/diagnostics``: level, sim time, lambda, achieved rates, command statistics;
+* publishes ``sensors`` (sensor_msgs/JointState: channel names, values [SI] in ``position``) at the
+  sampled states — virtual accelerometers / strain gauges (``sensors.*`` parameters, default the 9
+  accelerometers ``acc9`` with 5 % noise; ``sensors.layout: none`` switches them off) — and
+  ``sensors/layout`` (std_msgs/String JSON, latched: :class:`~panel_flutter_ros.interfaces.sensors.SensorDescription`);
 * subscribes ``piezo_command`` (std_msgs/Float64MultiArray, :mod:`panel_flutter_ros.interfaces.command`).
 
 Services: ``~/reset`` and ``~/impulse`` (std_srvs/Trigger), applied at the next step boundary.
@@ -35,7 +39,7 @@ import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from ..control.actuators import piezo_coefficient
@@ -43,12 +47,21 @@ from ..interfaces import topics
 from ..interfaces.command import AppliedCommand, CommandError
 from ..interfaces.flight import FlightSample
 from ..interfaces.levels import Level
+from ..interfaces.state import PlantSample
 from ..model.factory import PANEL_SETTINGS, model_from_settings
 from ..sim.plant import STRUCTURAL, PlantSimulator, Structure, build_structure, check_settings, plant_settings
 from .diagnostics import Diagnostics
-from .messages import AppliedMessage, StateMessage, command_from_msg, flight_msg, ns_to_stamp
+from .messages import (
+    AppliedMessage,
+    SensorMessage,
+    StateMessage,
+    command_from_msg,
+    flight_msg,
+    ns_to_stamp,
+    sensor_description_msg,
+)
 from .params import declare_params, overrides_list
-from .qos import CLOCK_QOS, COMMAND_QOS, STATE_QOS
+from .qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from .runtime import StartupError, run_node
 
 __all__ = ["PlantNode", "main"]
@@ -112,7 +125,8 @@ class PlantNode(Node):
         self._applied_msg = AppliedMessage(self.sim.layout.labels, piezo_coefficient(base.config))
         self._pub_clock = self.create_publisher(Clock, topics.CLOCK.name, CLOCK_QOS)
         self._clock_msg = Clock()
-        self._answer: Callable[[int, np.ndarray], np.ndarray | None] | None = None
+        self._init_sensors()
+        self._answer: Callable[[PlantSample], np.ndarray | None] | None = None
         self._sub_cmd = self.create_subscription(Float64MultiArray, topics.PIEZO_COMMAND.name, self._on_command,
                                                  COMMAND_QOS)
         self.create_service(Trigger, "~/reset", self._srv_reset)
@@ -206,11 +220,13 @@ class PlantNode(Node):
             if sent is not None:
                 self._latencies.append(time.monotonic() - sent)
 
-    def attach_controller(self, answer: Callable[[int, np.ndarray], np.ndarray | None]) -> None:
+    def attach_controller(self, answer: Callable[[PlantSample], np.ndarray | None]) -> None:
         """Close the loop in-process (``plant_controller``): after publishing each state the stepping
-        thread calls ``answer(stamp_ns, x)`` and submits the voltages it returns as the answer to that
-        state (same slot rule and checks as a received command). No transport hop and no second thread
-        to be scheduled: a stall of the process delays both alike, so commands are not late in sim time.
+        thread calls ``answer(sample)`` (:class:`~panel_flutter_ros.interfaces.state.PlantSample`: stamp,
+        state, the sensor sample published with it, the dynamic pressure last published) and submits the
+        voltages it returns as the answer to that state (same slot rule and checks as a received command).
+        No transport hop and no second thread to be scheduled: a stall of the process delays both alike,
+        so commands are not late in sim time.
         ``piezo_command`` from the network is then not subscribed: only the attached controller acts."""
         self._answer = answer
         if self._sub_cmd is not None:
@@ -378,15 +394,17 @@ class PlantNode(Node):
                 del times[k]
         sim.commands.published(sim.t_ns)
         self._pub_state.publish(msg)
+        y = self._publish_sensors()
         self.stats["publishes"] += 1
         if self._answer is not None:
-            u = self._answer(sim.t_ns, sim.x.copy())
+            u = self._answer(PlantSample(sim.t_ns, sim.x.copy(), y, self._flight_q))
             if u is not None:
                 self._accept(u, sim.t_ns)
 
     def _publish_flight(self) -> None:
         sim = self.sim
         f = sim.model.flight(sim.lambda_at(sim.t_ns))
+        self._flight_q = float(f.q)  # what a controller in this process reads (as the topic's subscribers)
         self._pub_flight.publish(flight_msg(FlightSample(sim.t_ns, float(f.q)), frame_id=self.get_namespace()))
         self._pub_lambda.publish(Float64(data=float(f.parameter)))
 
@@ -416,6 +434,7 @@ class PlantNode(Node):
                          stale_command_periods=cs.stale_periods, max_abs_w_m=sim.stats.max_abs_w,
                          diverged=sim.held, diverged_lambda=sim.held_lambda if sim.held else "none",
                          patches=sim.layout.describe(), discretizations=sim.struct.disc.computed)
+        self._sensor_diagnostics()
         lat = np.array(self._latencies)
         if lat.size:
             p50, p99 = np.percentile(lat, [50, 99]) * 1e3
@@ -429,6 +448,64 @@ class PlantNode(Node):
             else:
                 level, text = Level.OK, "running"
             self.diag.set_status(level, f"{text}; t={sim.t_ns * 1e-9:.3f} s, lambda={sim.lam:.6g}")
+
+
+    # ------------------------------------------------------------------ virtual sensors
+    def _init_sensors(self) -> None:
+        """Publishers of the sensor channels and of their latched description (a plant with sensors)."""
+        self._flight_q = float("nan")
+        self._sensor_chain = None
+        self._sensor_msg: SensorMessage | None = None
+        self._sensor_last: tuple[int, np.ndarray | None] | None = None  # the sample drawn at this stamp
+        self._sensor_generation = 0
+        self._sensor_calibrated: bool | None = None
+        self._pub_sensors = self._pub_sensor_layout = None
+        if self.sim.sensors is None:
+            return
+        self._pub_sensors = self.create_publisher(JointState, topics.SENSORS.name, STATE_QOS)
+        self._pub_sensor_layout = self.create_publisher(String, topics.SENSOR_LAYOUT.name, LATCHED_QOS)
+        self._publish_sensor_layout()
+        self.get_logger().info(f"sensors: {self.sim.sensors.description(self.sim.model.config.name).describe()}")
+
+    def _publish_sensor_layout(self) -> None:
+        ch = self.sim.sensors
+        if ch is None or self._pub_sensor_layout is None:
+            return
+        if self._sensor_msg is None or ch.sensors.channel_names != list(self._sensor_msg.msg.name):
+            self._sensor_msg = SensorMessage(ch.sensors.channel_names, frame_id=self.get_namespace())
+        self._sensor_chain, self._sensor_calibrated = ch, ch.calibrated
+        self._pub_sensor_layout.publish(sensor_description_msg(ch.description(self.sim.model.config.name,
+                                                                              self._sensor_generation)))
+        self._sensor_generation += 1
+
+    def _publish_sensors(self) -> np.ndarray | None:
+        """Publish the sensor sample of the current state (None: sensors off or not a sensor sample). Drawn
+        once per stamp: a lock-step re-send repeats the same sample."""
+        sim = self.sim
+        if self._pub_sensors is None:
+            return None
+        if self._sensor_last is not None and self._sensor_last[0] == sim.t_ns:
+            y = self._sensor_last[1]
+        else:
+            if sim.sensors is not self._sensor_chain:  # a new structure (e.g. mach): describe it first
+                self._publish_sensor_layout()
+            y = sim.sensor_sample()
+            self._sensor_last = (sim.t_ns, y)
+        if y is not None:
+            self._pub_sensors.publish(self._sensor_msg.fill(sim.t_ns, y))
+        if sim.sensors is not None and sim.sensors.calibrated != self._sensor_calibrated:
+            self._publish_sensor_layout()  # the relative noise is calibrated: its final level
+        return y
+
+    def _sensor_diagnostics(self) -> None:
+        ch = self.sim.sensors
+        if ch is None:
+            self.diag.update(sensors="none")
+            return
+        self.diag.update(sensors=ch.sensors.layout.name, sensor_channels=ch.l, sensor_samples=ch.samples,
+                         sensor_rate_hz=1e9 / (ch.state_period_ns * ch.rate_divisor),
+                         sensor_noise_calibrated=ch.calibrated,
+                         sensor_antialias_hz=0.0 if ch.filter is None else ch.filter.cutoff_hz)
 
 
 def main(args: list[str] | None = None) -> int:

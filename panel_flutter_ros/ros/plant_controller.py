@@ -11,7 +11,9 @@ state, the default design's delay), whatever the load — a stall delays the sim
 controller alike. Both nodes are the usual ``plant`` and ``controller`` (same parameters, services,
 ``piezo_command``, ``controller/design``, ``/diagnostics``); ``--ros-args --params-file`` applies
 the ``/**/plant`` and ``/**/controller`` sections to each. The plant takes no ``piezo_command``
-from the network in this deployment.
+from the network in this deployment. An output-feedback controller (``feedback: lqg``) gets the
+sensor sample the plant published with each state (and the dynamic pressure it last published) in
+the same call, instead of the state.
 
 Run: ``ros2 run panel_flutter_ros plant_controller --ros-args --params-file suite.yaml``.
 """
@@ -36,7 +38,7 @@ def build(namespace: str = "/panel", plant_overrides: object = None, controller_
     except BaseException:
         controller.destroy_node()
         raise
-    plant.attach_controller(controller.answer)
+    plant.attach_controller(controller.answer_sample)
     plant.start()
     return [controller, plant]
 
