@@ -23,7 +23,6 @@ import pytest
 from panel_flutter_ros.analysis.flutter import coalescence_boundary
 from panel_flutter_ros.control.feedback import controller_settings
 from panel_flutter_ros.control.lqg import lqg_stable_window, lqg_transition
-from panel_flutter_ros.control.lqr import Impulse
 from panel_flutter_ros.control.output_feedback import (
     OutputFeedbackLaw,
     lqg_problem,
@@ -116,7 +115,7 @@ def test_sample_is_the_exact_output_with_the_inputs_held_before_it(model):
     sim = PlantSimulator(model, p)
     rng = np.random.default_rng(1)
     ch = sim.sensors
-    for k in range(60):
+    for _ in range(60):
         t = sim.t_ns
         y = sim.sensor_sample()
         out = sensor_output(model, ch.sensors, sim.lam_used, sim.layout.E, sim.struct.F_d)
