@@ -322,7 +322,8 @@ def test_parameters_validated_and_applied(harness):
     res = mon.set_parameters([Parameter("metric", value="bogus")])
     assert not res[0].successful and "one of" in res[0].reason
     res = mon.set_parameters_atomically([Parameter("model.enabled", value=False),
-                                         Parameter("data.enabled", value=False)])
+                                         Parameter("data.enabled", value=False),
+                                         Parameter("sensors.enabled", value=False)])
     assert not res.successful and "at least one" in res.reason
     res = mon.set_parameters([Parameter("panel", value="swept_cantilever")])
     assert not res[0].successful  # read-only: set at start

@@ -194,10 +194,12 @@ def _confirm(model, fb, window) -> dict[float, float]:
     growth = {}
     for f in (0.97, 1.03):
         lam = f * window.hi
+        # a small impulse: the linear regime (far from the 200 V saturation the linear boundary excludes)
         suite = OfflineSuite(model, plant={"lambda": lam, "turbulence_intensity": 0.0, "sensors.noise": 0.0,
-                                           "sensors.antialias_hz": 400.0}, lqg=fb)
+                                           "sensors.antialias_hz": 400.0, "impulse_magnitude": 1e-5}, lqg=fb)
         suite.sim.impulse()
         rec = suite.run(1.0)
+        assert f > 1 or suite.output_law.saturations == 0
         _, _, w = rec.arrays()
         growth[f] = np.inf if rec.held_at is not None else w[-200:].max() / w[100:300].max()
     return growth

@@ -22,6 +22,7 @@ from ..interfaces.command import STAMP_LABEL_PREFIX, AppliedCommand
 from ..interfaces.design import DesignError, DesignSummary
 from ..interfaces.flight import FlightSample
 from ..interfaces.levels import Level
+from ..interfaces.sensors import SensorDescription, SensorDescriptionError, SensorReader
 from ..interfaces.state import StateReader, stamp_to_ns
 from ..model.panel import PanelModel
 from ..monitoring.offline import EvaluationError, RecordedRun
@@ -35,20 +36,22 @@ def _kv(values: Iterable[Any]) -> dict[str, str]:
 
 
 def pick_namespace(recorded: Mapping[str, str], namespace: str | None) -> str:
-    """The suite namespace of the bag (the only one with a state topic, or the one asked for)."""
-    states = sorted(t for t, ty in recorded.items() if ty == topics.STATE.msgtype and t.endswith("/state"))
+    """The suite namespace of the bag (the only one with a state or sensors topic, or the one asked for)."""
+    inputs = sorted(t for t, ty in recorded.items()
+                    if ty == topics.STATE.msgtype and (t.endswith("/state") or t.endswith("/sensors")))
+    suites = sorted({t.rsplit("/", 1)[0] or "/" for t in inputs})
     if namespace:
         ns = "/" + namespace.strip("/")
-        if topics.STATE.resolve(ns) not in recorded:
-            raise EvaluationError(f"the bag has no {topics.STATE.resolve(ns)}; state topics in it: "
-                                  f"{', '.join(states) or 'none'}")
+        if topics.STATE.resolve(ns) not in recorded and topics.SENSORS.resolve(ns) not in recorded:
+            raise EvaluationError(f"the bag has no {topics.STATE.resolve(ns)} (nor {topics.SENSORS.resolve(ns)}); "
+                                  f"state and sensors topics in it: {', '.join(inputs) or 'none'}")
         return ns
-    if not states:
-        raise EvaluationError(f"the bag has no state topic ({topics.STATE.msgtype} '<namespace>/state'); "
-                              f"topics: {', '.join(sorted(recorded)) or 'none'}")
-    if len(states) > 1:
-        raise EvaluationError(f"the bag holds several suites ({', '.join(states)}): choose one with --namespace")
-    return states[0][: -len("/state")] or "/"
+    if not suites:
+        raise EvaluationError(f"the bag has no state or sensors topic ({topics.STATE.msgtype} '<namespace>/state' "
+                              f"or '<namespace>/sensors'); topics: {', '.join(sorted(recorded)) or 'none'}")
+    if len(suites) > 1:
+        raise EvaluationError(f"the bag holds several suites ({', '.join(suites)}): choose one with --namespace")
+    return suites[0]
 
 
 def load_run(path: str | Path, *, namespace: str | None = None, recover: bool = False,
@@ -66,7 +69,9 @@ def load_run(path: str | Path, *, namespace: str | None = None, recover: bool = 
                                            ("design", topics.CONTROLLER_DESIGN), ("warning", topics.MONITOR_WARNING),
                                            ("command", topics.PIEZO_COMMAND), ("diag", topics.DIAGNOSTICS),
                                            ("angle", topics.MONITOR_ANGLE), ("angle_model", topics.MONITOR_ANGLE_MODEL),
-                                           ("angle_data", topics.MONITOR_ANGLE_DATA))}
+                                           ("angle_data", topics.MONITOR_ANGLE_DATA),
+                                           ("angle_sensors", topics.MONITOR_ANGLE_SENSORS),
+                                           ("sensors", topics.SENSORS), ("sensor_layout", topics.SENSOR_LAYOUT))}
     legacy = recorded.get(names["flight"]) == topics.LEGACY_DYNAMIC_PRESSURE_TYPE
     wanted = [t for t in names.values() if t in recorded]
     by_topic = {v: k for k, v in names.items()}
@@ -74,10 +79,16 @@ def load_run(path: str | Path, *, namespace: str | None = None, recover: bool = 
     T: list[int] = []
     X: list[np.ndarray] = []
     LOG: list[int] = []
-    events: list[tuple[int, str, Any]] = []
+    events: list[tuple[int, int, str, Any]] = []
     notes: list[str] = []
     n_state = dup = 0
-    angles: dict[str, tuple[list[int], list[float]]] = {k: ([], []) for k in ("angle", "angle_model", "angle_data")}
+    TS: list[int] = []
+    YS: list[np.ndarray] = []
+    LOGS: list[int] = []
+    sreader: SensorReader | None = None
+    n_sens = sdup = early = 0
+    angles: dict[str, tuple[list[int], list[float]]] = {k: ([], []) for k in ("angle", "angle_model", "angle_data",
+                                                                               "angle_sensors")}
     warnings: list[dict[str, Any]] = []
     diags: list[dict[str, Any]] = []
     cmd_log: list[int] = []
@@ -98,13 +109,38 @@ def load_run(path: str | Path, *, namespace: str | None = None, recover: bool = 
             if s is None:
                 continue
             if reader.notice and T:
-                events.append((len(T), "restart", None))
+                events.append((len(T), len(TS), "restart", None))
             if s.duplicate:
                 dup += 1
                 continue
             T.append(s.t_ns)
             X.append(s.x)
             LOG.append(m.timestamp)
+        elif kind == "sensor_layout":
+            try:
+                desc = SensorDescription.from_json(msg.data)
+            except SensorDescriptionError as exc:
+                notes.append(f"sensors/layout message ignored: {exc}")
+                continue
+            if sreader is None or sreader.labels != desc.channel_names:
+                sreader = SensorReader(desc)
+            events.append((len(T), len(TS), "sensors", desc))
+        elif kind == "sensors":
+            n_sens += 1
+            if sreader is None:
+                early += 1
+                continue
+            ss = sreader.parse(msg)
+            if ss is None:
+                continue
+            if sreader.notice and TS and not T:  # a sensors-only run whose clock restarted
+                events.append((len(T), len(TS), "restart", None))
+            if ss.duplicate:
+                sdup += 1
+                continue
+            TS.append(ss.t_ns)
+            YS.append(ss.y)
+            LOGS.append(m.timestamp)
         elif kind == "flight":
             if legacy:
                 lam = float(msg.data)
@@ -115,11 +151,11 @@ def load_run(path: str | Path, *, namespace: str | None = None, recover: bool = 
 
                     aero = (model if model is not None else build_model()).aero
                 stamp = T[-1] + 1 if T else 0
-                events.append((len(T), "flight", FlightSample(stamp, float(aero.flight(lam).q))))
+                events.append((len(T), len(TS), "flight", FlightSample(stamp, float(aero.flight(lam).q))))
             else:
                 q = float(msg.fluid_pressure)
                 if math.isfinite(q) and q >= 0:
-                    events.append((len(T), "flight", FlightSample(stamp_to_ns(msg.header.stamp), q)))
+                    events.append((len(T), len(TS), "flight", FlightSample(stamp_to_ns(msg.header.stamp), q)))
         elif kind == "applied":
             if c_p is None:
                 from ..control.actuators import piezo_coefficient
@@ -128,7 +164,7 @@ def load_run(path: str | Path, *, namespace: str | None = None, recover: bool = 
                 c_p = piezo_coefficient((model if model is not None else build_model()).config)
             e = np.asarray(msg.effort, dtype=float)
             if np.all(np.isfinite(e)):
-                events.append((len(T), "applied", AppliedCommand(stamp_to_ns(msg.header.stamp), e / c_p)))
+                events.append((len(T), len(TS), "applied", AppliedCommand(stamp_to_ns(msg.header.stamp), e / c_p)))
         elif kind == "design":
             try:
                 d = DesignSummary.from_json(msg.data)
@@ -136,7 +172,7 @@ def load_run(path: str | Path, *, namespace: str | None = None, recover: bool = 
                 bad_designs += 1
                 notes.append(f"controller/design message ignored: {exc}")
                 continue
-            events.append((len(T), "design", d))
+            events.append((len(T), len(TS), "design", d))
         elif kind in angles:
             angles[kind][0].append(m.timestamp)
             angles[kind][1].append(float(msg.data))
@@ -161,11 +197,15 @@ def load_run(path: str | Path, *, namespace: str | None = None, recover: bool = 
             cmd_log.append(m.timestamp)
             cmd_stamp.append(stamp)
             cmd_v.append(np.asarray(msg.data, dtype=float))
-    if n_state == 0:
-        raise EvaluationError(f"{names['state']} has no messages")
-    if not T:
-        rejected = reader.rejected_by_kind if reader else {}
-        raise EvaluationError(f"no usable state in {names['state']} (rejected: {rejected})")
+    if n_state == 0 and n_sens == 0:
+        raise EvaluationError(f"neither {names['state']} nor {names['sensors']} has messages")
+    if not T and not TS:
+        rejected = {**(reader.rejected_by_kind if reader else {}), **(sreader.rejected_by_kind if sreader else {})}
+        why = f"{early} sensor samples before any sensors/layout description; " if early else ""
+        raise EvaluationError(f"no usable state in {names['state']} and no usable sensor sample in "
+                              f"{names['sensors']} ({why}rejected: {rejected})")
+    if early:
+        notes.append(f"{early} sensor samples recorded before the sensors/layout description: not used")
     if legacy:
         notes.append("dynamic_pressure recorded as unstamped lambda (std_msgs/Float64, bags before the stamped "
                      "flight condition): each value applies from the state recorded after it")
@@ -173,10 +213,15 @@ def load_run(path: str | Path, *, namespace: str | None = None, recover: bool = 
     V = np.full((len(cmd_v), width), np.nan)
     for i, v in enumerate(cmd_v):
         V[i, : len(v)] = v
+    width = len(YS[0]) if YS else 0
     return RecordedRun(
-        path=Path(path), namespace=ns, labels=list(reader.labels), t_ns=np.asarray(T, np.int64), X=np.asarray(X),
+        path=Path(path), namespace=ns, labels=list(reader.labels) if reader is not None else [],
+        t_ns=np.asarray(T, np.int64), X=np.asarray(X) if X else np.zeros((0, 0)),
         log_ns=np.asarray(LOG, np.int64), events=events, state_messages=n_state, duplicates=dup,
-        rejected=dict(reader.rejected_by_kind),
+        rejected=dict(reader.rejected_by_kind) if reader is not None else {},
         angles={k: (np.asarray(a, np.int64), np.asarray(b, float)) for k, (a, b) in angles.items()},
         warnings=warnings, diagnostics=diags, commands=(np.asarray(cmd_log, np.int64), np.asarray(cmd_stamp, float), V),
-        topics=recorded, flight_legacy=legacy, notes=notes)
+        topics=recorded, flight_legacy=legacy, notes=notes, sensor_t_ns=np.asarray(TS, np.int64),
+        sensor_y=np.asarray(YS).reshape(len(YS), width), sensor_log_ns=np.asarray(LOGS, np.int64),
+        sensor_messages=n_sens, sensor_duplicates=sdup,
+        sensor_rejected=dict(sreader.rejected_by_kind) if sreader is not None else {})

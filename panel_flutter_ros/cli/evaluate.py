@@ -1,9 +1,10 @@
 """``panel-flutter evaluate``: run the monitor offline over a bag and compare with what the live
 ``monitor`` published (no ROS graph needed).
 
-The recorded ``state``, ``dynamic_pressure`` (stamped flight condition) and ``controller/design``
-messages go, in recorded order, through :class:`~panel_flutter_ros.monitoring.pipeline.MonitorPipeline`
-— the object the ``monitor`` node runs — so the offline result equals the live one by construction
+The recorded ``state``, ``sensors`` with their ``sensors/layout`` description, ``dynamic_pressure``
+(stamped flight condition) and ``controller/design`` messages go, in recorded order, through
+:class:`~panel_flutter_ros.monitoring.pipeline.MonitorPipeline` — the object the ``monitor`` node
+runs — so the offline result equals the live one by construction
 (:mod:`panel_flutter_ros.monitoring.offline`). The report compares it with the recorded
 ``monitor/angle*`` streams, the stamped estimator snapshots in ``/diagnostics`` and the
 ``monitor/warning`` level changes, and gives:
@@ -17,10 +18,12 @@ messages go, in recorded order, through :class:`~panel_flutter_ros.monitoring.pi
   step is counted).
 
 Settings: the monitor's defaults (:data:`~panel_flutter_ros.monitoring.settings.MONITOR_SETTINGS`),
-then what the bag tells (the data estimator's window/rank/lag from ``/diagnostics``; the panel from
-``controller/design``), then ``--params-file`` (a ROS parameter YAML, e.g. ``config/params/suite.yaml``)
-and ``--param name=value`` (e.g. ``--param data.window=0.5``). ``--panel``/``--mesh`` override the
-panel; it must have the recorded state's DOF labels.
+then what the bag tells (the data estimator's window/rank/lag, the sensors estimator's window and
+angle and the warning sources from ``/diagnostics``; the panel from ``controller/design``), then
+``--params-file`` (a ROS parameter YAML, e.g. ``config/params/suite.yaml``) and ``--param name=value``
+(e.g. ``--param data.window=0.5``). ``--panel``/``--mesh`` override the panel; it must have the
+recorded state's DOF labels. A bag without ``state`` (a test article's sensors only) is evaluated on
+its sensor samples' time base.
 
     panel-flutter evaluate bags/samples/open_loop
     panel-flutter evaluate BAG --json > report.json
@@ -45,7 +48,7 @@ import numpy as np
 from ..config import ConfigError, resolve_embedded
 from ..model.factory import model_from_settings
 from ..monitoring.offline import EvaluationError, evaluate_run
-from ..monitoring.settings import MONITOR_SETTINGS
+from ..monitoring.settings import MONITOR_SETTINGS, WARNING_SOURCES
 from ..settings import SettingsError, defaults, values_from_parameter_file
 
 __all__ = ["add_parser", "evaluate_bag", "format_report", "monitor_defaults", "plot_run", "run"]
@@ -73,18 +76,32 @@ def evaluate_bag(path: str | Path, *, panel: str | None = None, mesh: str | None
     values = monitor_defaults()
     sources: dict[str, str] = {}
     run0 = load_run(path, namespace=namespace, recover=recover)
+    read: set[str] = set()
     for d in run0.diagnostics:
+        if d["name"] in read:
+            continue
+        kv = d["values"]
         if d["name"] == "data estimator":
-            kv = d["values"]
-            for key, name, conv in (("window_s", "data.window", float), ("rank", "data.rank", int),
-                                    ("lag", "data.lag", int)):
-                if key in kv:
-                    try:
-                        values[name] = conv(kv[key])
-                        sources[name] = "bag /diagnostics"
-                    except ValueError:
-                        pass
-            break
+            keys = (("window_s", "data.window", float), ("rank", "data.rank", int), ("lag", "data.lag", int))
+        elif d["name"] == "sensors estimator":
+            keys = (("window_s", "sensors.window", float), ("angle", "sensors.angle", str))
+        elif d["name"] == "flutter warning" and "sources" in kv:
+            listed = tuple(x for x in kv["sources"].split(",") if x)
+            match = next((k for k, est in WARNING_SOURCES.items() if est == listed), None)
+            if match is not None:
+                values["warning_source"], sources["warning_source"] = match, "bag /diagnostics"
+            read.add(d["name"])
+            continue
+        else:
+            continue
+        for key, name, conv in keys:
+            if key in kv:
+                try:
+                    values[name] = conv(kv[key])
+                    sources[name] = "bag /diagnostics"
+                except ValueError:
+                    pass
+        read.add(d["name"])
     for _, design in run0.designs:
         if design is not None and design.panel:
             if Path(design.panel).exists() or resolve_embedded(design.panel) is not None:
@@ -132,9 +149,15 @@ def format_report(r: dict[str, Any]) -> str:
              f"{_f(st['rate_hz'], '.0f')} Hz; lambda {_f(r['lambda']['min'], '.1f')} .. "
              f"{_f(r['lambda']['max'], '.1f')} ({r['lambda']['messages']} flight-condition samples)")
     s = r["settings"]
+    sen = r.get("sensors", {})
+    if sen.get("messages"):
+        L.append(f"sensors: {sen['used']} used of {sen['messages']} ({sen['duplicates']} duplicates, rejected "
+                 f"{sum(sen['rejected'].values())}, missing {sen['missing']}); "
+                 f"{sen['description'] or 'no description'}")
     L.append(f"monitor settings: model {s['model.update_rate']:g} Hz, data {s['data.update_rate']:g} Hz, window "
-             f"{s['data.window']:g} s, rank {s['data.rank']}, lag {s['data.lag']}; angle from {s['angle_source']}, "
-             f"warnings from {s['warning_source']}"
+             f"{s['data.window']:g} s, rank {s['data.rank']}, lag {s['data.lag']}; sensors "
+             f"{s['sensors.update_rate']:g} Hz, window {s['sensors.window']:g} s, {s['sensors.angle']} angle; "
+             f"angle from {s['angle_source']}, warnings from {s['warning_source']}"
              + (f" (from: {', '.join(f'{k} <- {v}' for k, v in r['settings_from'].items())})"
                 if r["settings_from"] else ""))
     if st["missing"]:
@@ -155,7 +178,7 @@ def format_report(r: dict[str, Any]) -> str:
             L.append(f"  monitor/{key:<12} {e['estimator']:<5} n={e['n']:<4d} mean|err| {_f(e['mean_abs'])}  "
                      f"max|err| {_f(e['max_abs'])}  p95 {_f(e['p95_abs'])}  (offline updates {e['offline_updates']}, "
                      f"recorded {e['recorded_messages']}, unpaired {e.get('unpaired_recorded', 0)}{extra})")
-        else:
+        elif e["offline_updates"]:
             L.append(f"  monitor/{key:<12} {e['estimator']:<5} not recorded (offline updates {e['offline_updates']})")
     for est, e in a["diagnostics_snapshots"].items():
         if e["n"]:
@@ -187,6 +210,10 @@ def format_report(r: dict[str, Any]) -> str:
                  f"lambda {_f(g['lambda'], '.1f')} = {_f(g['percent_of_predicted'], '.1f')} % of predicted")
     else:
         L.append("  data estimator: no growing mode identified")
+    g = b.get("sensors_growing_mode")
+    if g:
+        L.append(f"  sensors estimator: first growing mode (damping {g['min_damping']:.4f}) at t = {g['t_s']:.3f} s, "
+                 f"lambda {_f(g['lambda'], '.1f')} = {_f(g['percent_of_predicted'], '.1f')} % of predicted")
     L.append(f"  data estimator's extrapolated boundary (angle -> 0): {_f(b['data_extrapolated_lambda_cr'], '.1f')}")
     for which in ("offline", "recorded"):
         lt = b[f"lead_times_{which}"]
@@ -219,7 +246,7 @@ def plot_run(ctx: Any, report: dict[str, Any], path: str | Path) -> None:
     fig, axes = plt.subplots(4, 1, figsize=(11, 10), sharex=True, constrained_layout=True,
                              gridspec_kw={"height_ratios": [3, 2, 1.3, 1.7]})
     ax = axes[0]
-    for est, color in (("model", "C0"), ("data", "C1")):
+    for est, color in (("model", "C0"), ("data", "C1"), ("sensors", "C4")):
         ups = res.updates(est)
         if ups:
             ax.plot([u.stamp for u in ups], [u.estimate.angle_deg for u in ups], "-", color=color, lw=1.5,
@@ -235,7 +262,7 @@ def plot_run(ctx: Any, report: dict[str, Any], path: str | Path) -> None:
     ax.set_title(f"{Path(report['bag']).name}: {report['panel']['name']}, {report['loop']}", fontsize=10)
     ax = axes[1]
     if np.isfinite(res.lam_states).any():
-        ax.plot(rec.t, res.lam_states, "-", color="k", lw=1.2, label="lambda (measured)")
+        ax.plot(rec.clock_ns * 1e-9, res.lam_states, "-", color="k", lw=1.2, label="lambda (measured)")
     b = report["boundary"]
     if b["predicted_lambda_cr"]:
         ax.axhline(b["predicted_lambda_cr"], color="red", ls="--", lw=1,
@@ -252,7 +279,7 @@ def plot_run(ctx: Any, report: dict[str, Any], path: str | Path) -> None:
     ax.set_ylabel("lambda")
     ax.legend(fontsize=8, loc="lower right")
     ax = axes[2]
-    t_end = float(rec.t[-1])
+    t_end = float(rec.clock_ns[-1] * 1e-9)
 
     def steps(trs: list[dict[str, Any]], t0: float) -> tuple[list[float], list[int]]:
         xs, ys, lvl = [t0], [0], 0
@@ -268,7 +295,7 @@ def plot_run(ctx: Any, report: dict[str, Any], path: str | Path) -> None:
         ys.append(lvl)
         return xs, ys
 
-    t0 = float(rec.t[0])
+    t0 = float(rec.clock_ns[0] * 1e-9)
     x, y = steps(report["warnings"]["offline"], t0)
     ax.plot(x, y, "-", color="C2", lw=2.5, label="offline")
     if report["warnings"]["comparison"] is not None:

@@ -20,6 +20,7 @@ import numpy as np
 from ..interfaces.design import DesignSummary
 from ..interfaces.flight import FlightSample
 from ..interfaces.levels import Level
+from ..interfaces.sensors import SensorDescription
 from ..model.panel import PanelModel
 from .pipeline import MonitorPipeline, PipelineOutput, Update, WarningChange
 
@@ -35,9 +36,11 @@ class RecordedRun:
     """What a bag holds for one suite namespace.
 
     States: accepted, non-duplicate samples in recorded order (``t_ns`` stamps, ``X`` [W; W'],
-    ``log_ns`` receive times). ``events``: ``(state position, kind, payload)`` in recorded order —
-    ``flight`` (FlightSample), ``applied`` (AppliedCommand), ``design`` (DesignSummary or None),
-    ``restart``. Recorded monitor outputs: angle streams ``{key: (log_ns, values)}``, ``warnings``
+    ``log_ns`` receive times); sensor samples the same (``sensor_t_ns``, ``sensor_y`` (k, l) in the
+    description's channel order, ``sensor_log_ns``; none without a ``sensors`` topic). ``events``:
+    ``(state position, sensor-sample position, kind, payload)`` in recorded order — ``flight``
+    (FlightSample), ``applied`` (AppliedCommand), ``design`` (DesignSummary or None), ``sensors``
+    (SensorDescription), ``restart``. Recorded monitor outputs: angle streams ``{key: (log_ns, values)}``, ``warnings``
     (dicts with ``log_ns``, ``level``, ``message``, ``values``), monitor ``diagnostics`` statuses; commands
     ``(log_ns, echoed stamp [s] or nan, voltages (k, m))``.
     """
@@ -48,7 +51,7 @@ class RecordedRun:
     t_ns: np.ndarray
     X: np.ndarray
     log_ns: np.ndarray
-    events: list[tuple[int, str, Any]]
+    events: list[tuple[int, int, str, Any]]
     state_messages: int
     duplicates: int
     rejected: dict[str, int]
@@ -59,28 +62,52 @@ class RecordedRun:
     topics: dict[str, str]
     flight_legacy: bool = False  # dynamic_pressure recorded as unstamped lambda (std_msgs/Float64)
     notes: list[str] = field(default_factory=list)
+    sensor_t_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    sensor_y: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    sensor_log_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    sensor_messages: int = 0
+    sensor_duplicates: int = 0
+    sensor_rejected: dict[str, int] = field(default_factory=dict)
 
     @property
     def t(self) -> np.ndarray:
         return self.t_ns * 1e-9
 
     @property
+    def has_states(self) -> bool:
+        return len(self.t_ns) > 0
+
+    @property
+    def clock_ns(self) -> np.ndarray:
+        """The stamps of the run's time base: the states, or the sensor samples of a sensors-only run."""
+        return self.t_ns if self.has_states else self.sensor_t_ns
+
+    @property
+    def clock_log_ns(self) -> np.ndarray:
+        return self.log_ns if self.has_states else self.sensor_log_ns
+
+    @property
     def flights(self) -> list[FlightSample]:
-        return [p for _, k, p in self.events if k == "flight"]
+        return [p for _, _, k, p in self.events if k == "flight"]
 
     @property
     def designs(self) -> list[tuple[int, DesignSummary | None]]:
-        return [(i, p) for i, k, p in self.events if k == "design"]
+        return [(i, p) for i, _, k, p in self.events if k == "design"]
+
+    @property
+    def sensor_descriptions(self) -> list[SensorDescription | None]:
+        return [p for _, _, k, p in self.events if k == "sensors"]
 
     @property
     def restarts(self) -> list[int]:
-        return [i for i, k, _ in self.events if k == "restart"]
+        return [i for i, _, k, _ in self.events if k == "restart"]
 
     def stamp_of_log(self, log_ns: np.ndarray) -> np.ndarray:
-        """Sim time [s] at given log times, interpolated on the states' (log time, stamp) pairs."""
-        if len(self.t_ns) == 0:
+        """Sim time [s] at given log times, interpolated on the time base's (log time, stamp) pairs."""
+        clock = self.clock_ns
+        if len(clock) == 0:
             return np.full(np.shape(log_ns), np.nan)
-        return np.interp(np.asarray(log_ns, float), self.log_ns.astype(float), self.t)
+        return np.interp(np.asarray(log_ns, float), self.clock_log_ns.astype(float), clock * 1e-9)
 
 
 def state_losses(t_ns: np.ndarray, restarts: Sequence[int] = ()) -> dict[str, Any]:
@@ -124,28 +151,33 @@ def run_pipeline(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
     except ValueError as exc:
         raise EvaluationError(f"monitor settings: {exc}") from None
     out = PipelineOutput()
-    pos = 0
-    n = len(run.t_ns)
+    pos = spos = 0
+    n, ns = len(run.t_ns), len(run.sensor_t_ns)
 
-    def feed_to(end: int) -> None:
-        nonlocal pos
-        while pos < end:
-            e = min(end, pos + block)
-            pipe.feed(run.t_ns[pos:e], run.X[pos:e])
-            pos = e
+    def feed_to(end: int, send: int) -> None:
+        nonlocal pos, spos
+        while pos < end or spos < send:
+            e, se = min(end, pos + block), min(send, spos + block)
+            if e > pos:
+                pipe.feed(run.t_ns[pos:e], run.X[pos:e])
+            if se > spos:
+                pipe.feed_sensors(run.sensor_t_ns[spos:se], run.sensor_y[spos:se])
+            pos, spos = e, se
             out.extend(pipe.process())
 
-    for at, kind, payload in run.events:
-        feed_to(min(at, n))
+    for at, sat, kind, payload in run.events:
+        feed_to(min(at, n), min(sat, ns))
         if kind == "flight":
             pipe.add_flight(payload)
         elif kind == "applied":
             pipe.add_applied(payload)
         elif kind == "design":
             pipe.set_design(payload)
+        elif kind == "sensors":
+            pipe.set_sensors(payload)
         elif kind == "restart":
             pipe.restart()
-    feed_to(n)
+    feed_to(n, ns)
     out.extend(pipe.process())
     return OfflineResult(pipe, out)
 
@@ -274,11 +306,11 @@ def evaluate_run(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
                  angle_tolerance: float = 2.0, time_tolerance: float | None = None) -> tuple[dict[str, Any],
                                                                                               OfflineResult]:
     """The report of a recorded run (see :mod:`panel_flutter_ros.cli.evaluate` for its fields)."""
-    if sorted(model.labels) != sorted(run.labels):
+    if run.has_states and sorted(model.labels) != sorted(run.labels):
         raise EvaluationError(
             f"the recorded state has {len(run.labels)} DOFs ({', '.join(run.labels[:3])}, ...) but the panel model "
             f"has {model.n_dof} ({', '.join(model.labels[:3])}, ...): give the run's --panel / --mesh")
-    if list(model.labels) != run.labels:  # reorder to the model's DOF order
+    if run.has_states and list(model.labels) != run.labels:  # reorder to the model's DOF order
         perm = np.asarray([run.labels.index(s) for s in model.labels])
         n = model.n_dof
         run = RecordedRun(**{**run.__dict__, "labels": list(model.labels),
@@ -287,22 +319,31 @@ def evaluate_run(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
     pipe = res.pipeline
     s = pipe.settings
     tol_t = time_tolerance if time_tolerance is not None else 2.0 / float(s["model.update_rate"])
+    clock = run.clock_ns  # the time base: the states, or the sensor samples of a sensors-only run
+    t_clock = clock * 1e-9
     lam_states = _lambda_per_state(run, model)
     flights = run.flights
     lam_values = np.asarray([model.aero.parameter_from_q(f.q_pa) for f in flights])
     losses = state_losses(run.t_ns, run.restarts)
+    sensor_losses = state_losses(run.sensor_t_ns)
 
     report: dict[str, Any] = {
         "bag": str(run.path), "namespace": run.namespace,
         "panel": {"name": model.config.name, "n_dof": model.n_dof},
         "settings": {k: s[k] for k in ("model.update_rate", "data.update_rate", "data.window", "data.rank",
-                                       "data.lag", "angle_source", "warning_source", "metric")},
+                                       "data.lag", "sensors.update_rate", "sensors.window", "sensors.angle",
+                                       "angle_source", "warning_source", "metric")},
         "thresholds": asdict(pipe.logic["model"].thresholds),
         "states": {"messages": run.state_messages, "used": len(run.t_ns), "duplicates": run.duplicates,
-                   "rejected": run.rejected, "t_start_s": float(run.t[0]), "t_end_s": float(run.t[-1]),
+                   "rejected": run.rejected, "t_start_s": float(t_clock[0]), "t_end_s": float(t_clock[-1]),
                    "rate_hz": float((len(run.t) - 1) / (run.t[-1] - run.t[0])) if len(run.t) > 1 else None,
                    "missing": losses["missing"], "gaps": losses["gaps"], "largest_gap_s": losses["largest_gap_s"],
                    "period_s": losses["period_s"]},
+        "sensors": {"messages": run.sensor_messages, "used": len(run.sensor_t_ns), "duplicates": run.sensor_duplicates,
+                    "rejected": run.sensor_rejected, "missing": sensor_losses["missing"],
+                    "gaps": sensor_losses["gaps"], "period_s": sensor_losses["period_s"],
+                    "description": (run.sensor_descriptions[-1].describe()
+                                    if run.sensor_descriptions and run.sensor_descriptions[-1] is not None else None)},
         "lambda": {"messages": len(flights), "stamped": not run.flight_legacy,
                    "min": float(lam_values.min()) if len(lam_values) else None,
                    "max": float(lam_values.max()) if len(lam_values) else None},
@@ -316,7 +357,7 @@ def evaluate_run(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
     if math.isfinite(lam_cr):
         hit = np.flatnonzero(np.nan_to_num(lam_states, nan=-np.inf) >= lam_cr)
         if hit.size:
-            t_cross = float(run.t[hit[0]])
+            t_cross = float(t_clock[hit[0]])
 
     # angles: recorded streams and stamped /diagnostics snapshots vs offline. Past the boundary the
     # growing oscillation dominates the data window's sums, which makes the identification sensitive
@@ -324,10 +365,12 @@ def evaluate_run(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
     angles: dict[str, Any] = {}
     pairs_for_plot: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     src_name = pipe.angle_source()
-    for key, est in (("angle_model", "model"), ("angle_data", "data"), ("angle", src_name)):
+    for key, est in (("angle_model", "model"), ("angle_data", "data"), ("angle_sensors", "sensors"),
+                     ("angle", src_name)):
         ups = res.updates(est)
         off = np.asarray([u.estimate.angle_deg for u in ups])
-        off_log = np.asarray([run.log_ns[u.index] for u in ups], np.int64) if ups else np.zeros(0, np.int64)
+        off_log = np.asarray([(run.log_ns if u.stream == "state" else run.sensor_log_ns)[u.index] for u in ups],
+                             np.int64) if ups else np.zeros(0, np.int64)
         r_log, r_val = run.angles.get(key, (np.zeros(0, np.int64), np.zeros(0)))
         entry: dict[str, Any] = {"estimator": est, "offline_updates": len(off), "recorded_messages": len(r_val)}
         if len(r_val):
@@ -344,7 +387,7 @@ def evaluate_run(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
                 pairs_for_plot[key] = (stamps, r_val[jr])
         angles[key] = entry
     snaps: dict[str, Any] = {}
-    for est in ("model", "data"):
+    for est in ("model", "data", "sensors"):
         ups = res.updates(est)
         st = np.asarray([u.stamp for u in ups])
         diffs, lam_d = [], []
@@ -391,7 +434,7 @@ def evaluate_run(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
             if tr is None:
                 out[lvl.name] = None
                 continue
-            k = min(int(np.searchsorted(run.t, tr.stamp)), len(lam_states) - 1)
+            k = min(int(np.searchsorted(t_clock, tr.stamp)), len(lam_states) - 1)
             lam_at = float(lam_states[k])
             item = {"t_s": tr.stamp, "lambda": lam_at if math.isfinite(lam_at) else None,
                     "lead_time_s": None if t_cross is None else t_cross - tr.stamp,
@@ -411,16 +454,13 @@ def evaluate_run(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
         "predicted_lambda_cr": _finite(lam_cr), "predicted_kind": mu[-1].estimate.boundary if mu else None,
         "open_loop_lambda_cr": _finite(est.open_loop.lambda_cr), "open_loop_coalescence": _finite(est.coalescence),
         "crossed_at_s": t_cross,
-        "detected_growing_mode": None if growing is None else {
-            "t_s": growing.stamp, "lambda": _finite(lam_states[growing.index]),
-            "min_damping": growing.estimate.min_damping,
-            "percent_of_predicted": (100 * lam_states[growing.index] / lam_cr
-                                     if math.isfinite(lam_cr) and math.isfinite(lam_states[growing.index]) else None)},
+        "detected_growing_mode": _growing(growing, lam_cr),
+        "sensors_growing_mode": _growing(_first(res.updates("sensors"), lambda u: u.estimate.min_damping < 0), lam_cr),
         "data_extrapolated_lambda_cr": float(np.median(data_cr[-5:])) if data_cr else None,
         "lead_times_offline": leads(offline_tr),
         "lead_times_recorded": leads(rec_tr),
     }
-    report["estimates"] = {k: {"updates": len(res.updates(k))} for k in ("model", "data")}
+    report["estimates"] = {k: {"updates": len(res.updates(k))} for k in ("model", "data", "sensors")}
     if len(run.commands[0]):
         V = run.commands[2]
         report["commands"] = {"messages": int(V.shape[0]), "patches": int(V.shape[1]),
@@ -434,14 +474,25 @@ def evaluate_run(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
     return report, res
 
 
+def _growing(u: Update | None, lam_cr: float) -> dict[str, Any] | None:
+    """The first update that identified a growing mode (the lambda it was made at)."""
+    if u is None:
+        return None
+    lam = u.estimate.lam
+    return {"t_s": u.stamp, "lambda": _finite(lam), "min_damping": u.estimate.min_damping,
+            "percent_of_predicted": 100 * lam / lam_cr if math.isfinite(lam_cr) and math.isfinite(lam) else None}
+
+
 def _lambda_per_state(run: RecordedRun, model: PanelModel) -> np.ndarray:
-    """The lambda in effect at each recorded state (the pipeline's rule: last flight sample stamped <= it)."""
+    """The lambda in effect at each sample of the run's time base (the pipeline's rule: last flight sample
+    stamped <= it)."""
+    clock = run.clock_ns
     fl = sorted(run.flights, key=lambda f: f.stamp_ns)
     if not fl:
-        return np.full(len(run.t_ns), np.nan)
+        return np.full(len(clock), np.nan)
     st = np.asarray([f.stamp_ns for f in fl], np.int64)
     lam = np.asarray([model.aero.parameter_from_q(f.q_pa) for f in fl])
-    k = np.searchsorted(st, run.t_ns, side="right") - 1
-    out = np.full(len(run.t_ns), np.nan)
+    k = np.searchsorted(st, clock, side="right") - 1
+    out = np.full(len(clock), np.nan)
     out[k >= 0] = lam[k[k >= 0]]
     return out

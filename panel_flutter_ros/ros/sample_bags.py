@@ -20,6 +20,11 @@ Runs (``--runs``):
   480 -> 583.5 at 150 /s (0.7 s): through the open-loop boundary without flutter; the monitor
   follows the closed-loop design (boundary ~1160) and warns when the closed-loop angle drops
   below 30 deg.
+* ``sensors`` — what a wind-tunnel test article records: the plant's 9 accelerometers (``acc9``,
+  5 % noise) and no state. The monitor gets no state either (its ``state`` is remapped away): its
+  output-only ``sensors`` estimator (0.5 s window) makes the warnings (``warning_source: sensors``),
+  the model estimator runs on the sensors' clock. Lambda 330 -> 560 at 120 /s (1.85 s) through the
+  boundary (t = 1.80 s). The bag holds no ``state`` (9 channels instead of 128 per sample): ~0.35 MB.
 
 State rate 2 kHz (the suite default) with 64 DOFs makes ~1 kB per state in the bag; the runs are
 short so that both fit in the 5 MB budget for samples in git. The monitor uses a 0.5 s data
@@ -60,6 +65,8 @@ class SuiteRun:
     plant: dict[str, Any]
     monitor: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, Any] | None = None  # None: no controller (open loop)
+    topics: list[str] | None = None  # what the recorder records (None: every suite topic)
+    monitor_state: bool = True  # False: the monitor gets no state (sensors only, a test article)
 
 
 MONITOR = {"data.window": 0.5}
@@ -78,6 +85,14 @@ RUNS: dict[str, SuiteRun] = {
         controller={"enabled": True, "q": 1.0e6, "r": 1.0, "lambda_design": 410.0, "modes": 4,
                     "weighting": "identity", "actuators": "all", "sample_time": 5e-4, "delay_samples": 0,
                     "controller_period_samples": 1}),
+    "sensors": SuiteRun(
+        "sensors", 1.85,
+        plant={"lambda": 330.0, "lambda_rate": 120.0, "lambda_max": 560.0, "real_time_factor": 0.1,
+               "turbulence_seed": 3, "sensors.layout": "acc9", "sensors.noise": 0.05, "sensors.seed": 3},
+        monitor={"sensors.window": 0.5, "warning_source": "sensors", "angle_source": "sensors"},
+        topics=["sensors", "sensors/layout", "dynamic_pressure", "lambda", "monitor/angle", "monitor/angle_model",
+                "monitor/angle_sensors", "monitor/warning", "/diagnostics", "/clock"],
+        monitor_state=False),
 }
 
 
@@ -203,15 +218,18 @@ def run_suite(run: SuiteRun, out_dir: str | Path, *, namespace: str = "/panel", 
     spin.start()
     procs: list[_Proc] = []
     try:
-        procs.append(_Proc("monitor", [python, "-m", "panel_flutter_ros.ros.monitor",
-                                       *_ros_args(namespace, run.monitor)], logs))
+        monitor_args = _ros_args(namespace, run.monitor)
+        if not run.monitor_state:  # a monitor on the sensors alone: its state subscription goes nowhere
+            monitor_args += ["-r", "state:=_no_state"]
+        procs.append(_Proc("monitor", [python, "-m", "panel_flutter_ros.ros.monitor", *monitor_args], logs))
         subscribers = 2  # monitor and recorder
         if run.controller is not None:
             procs.append(_Proc("controller", [python, "-m", "panel_flutter_ros.ros.controller",
                                               *_ros_args(namespace, run.controller)], logs))
             subscribers = 3
+        counted = "state" if run.monitor_state else "sensors"
         plant = _Proc("plant", [python, "-m", "panel_flutter_ros.ros.sample_bags", "_plant",
-                                "--subscribers", str(subscribers),
+                                "--subscribers", str(subscribers), "--topic", counted,
                                 *_ros_args(namespace, {**run.plant, "stop_time": float(run.duration)})], logs,
                       stdin=True)
         procs.append(plant)
@@ -228,7 +246,8 @@ def run_suite(run: SuiteRun, out_dir: str | Path, *, namespace: str = "/panel", 
         # The recorder starts last, so the bag has no long idle start; latched topics
         # (monitor/warning, controller/design) still reach it.
         rec = _Proc("recorder", [python, "-m", "panel_flutter_ros.cli.main", "record", "--namespace", namespace,
-                                 "--out", str(out_dir), "--name", run.name], logs)
+                                 "--out", str(out_dir), "--name", run.name,
+                                 *(["--topics", *run.topics] if run.topics else [])], logs)
         procs.insert(0, rec)
         _expect(plant, "ready", 120)
         say(f"{subscribers} state subscribers matched")
@@ -276,7 +295,7 @@ def run_suite(run: SuiteRun, out_dir: str | Path, *, namespace: str = "/panel", 
 def _plant_main(argv: list[str]) -> int:
     """The suite's plant node held at t = 0 until told to go; it stops at its ``stop_time``.
 
-    Protocol on stdout: ``ready`` once ``--subscribers`` subscriptions of ``state`` matched;
+    Protocol on stdout: ``ready`` once ``--subscribers`` subscriptions of ``--topic`` (``state``) matched;
     after a line on stdin it runs; ``done <states published> <t_ns>`` when it reached ``stop_time``.
     """
     import rclpy
@@ -287,6 +306,7 @@ def _plant_main(argv: list[str]) -> int:
 
     parser = argparse.ArgumentParser(prog="sample_bags _plant")
     parser.add_argument("--subscribers", type=int, default=1)
+    parser.add_argument("--topic", default="state", help="the topic whose subscribers are counted")
     args = parser.parse_args(remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
     stop = threading.Event()
@@ -298,7 +318,7 @@ def _plant_main(argv: list[str]) -> int:
     th = threading.Thread(target=ex.spin, daemon=True)
     th.start()
     try:
-        topic = f"{node.get_namespace().rstrip('/')}/state"
+        topic = f"{node.get_namespace().rstrip('/')}/{args.topic}"
         while node.count_subscribers(topic) < args.subscribers and not stop.is_set():
             time.sleep(0.01)
         print("ready", flush=True)
