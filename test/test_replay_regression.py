@@ -71,6 +71,10 @@ TRANSITION_S = 1e-3  # the same update instants
 LEVEL = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
 
+#: sample bags checked elsewhere: the sensors-only run (test/test_sensor_replay.py)
+OTHER_SAMPLES = ("sensors",)
+
+
 def samples() -> list[str]:
     return sorted(EXPECT)
 
@@ -110,8 +114,8 @@ def test_samples_within_budget_and_documented():
     files = [f for f in SAMPLES.rglob("*") if f.is_file()]
     total = sum(f.stat().st_size for f in files)
     assert total <= BUDGET, f"sample bags take {total / 1e6:.2f} MB > 5 MB"
-    assert sorted(p.name for p in SAMPLES.iterdir()) == samples()
-    for name in samples():
+    assert sorted(p.name for p in SAMPLES.iterdir()) == sorted([*samples(), *OTHER_SAMPLES])
+    for name in [*samples(), *OTHER_SAMPLES]:
         assert sorted(f.name for f in (SAMPLES / name).iterdir()) == sorted(["metadata.yaml", f"{name}_0.mcap"])
     readme = (REPO / "bags" / "README.md").read_text()
     assert "python -m panel_flutter_ros.ros.sample_bags" in readme

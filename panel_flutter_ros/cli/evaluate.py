@@ -90,18 +90,23 @@ def evaluate_bag(path: str | Path, *, panel: str | None = None, mesh: str | None
             match = next((k for k, est in WARNING_SOURCES.items() if est == listed), None)
             if match is not None:
                 values["warning_source"], sources["warning_source"] = match, "bag /diagnostics"
+            if kv.get("angle_source") in MONITOR_SETTINGS["angle_source"].choices:
+                values["angle_source"], sources["angle_source"] = kv["angle_source"], "bag /diagnostics"
             read.add(d["name"])
             continue
         else:
             continue
+        found = False
         for key, name, conv in keys:
             if key in kv:
                 try:
                     values[name] = conv(kv[key])
                     sources[name] = "bag /diagnostics"
+                    found = True
                 except ValueError:
                     pass
-        read.add(d["name"])
+        if found:  # (a status before the estimator was built has no settings in it)
+            read.add(d["name"])
     for _, design in run0.designs:
         if design is not None and design.panel:
             if Path(design.panel).exists() or resolve_embedded(design.panel) is not None:
@@ -144,10 +149,13 @@ def format_report(r: dict[str, Any]) -> str:
     st = r["states"]
     L.append(f"bag {r['bag']}  (suite {r['namespace']}, panel {r['panel']['name']}, {r['panel']['n_dof']} DOFs; "
              f"{r['loop']})")
-    L.append(f"states: {st['used']} used of {st['messages']} ({st['duplicates']} duplicates, rejected "
-             f"{sum(st['rejected'].values())}), t = {st['t_start_s']:.3f} .. {st['t_end_s']:.3f} s at "
-             f"{_f(st['rate_hz'], '.0f')} Hz; lambda {_f(r['lambda']['min'], '.1f')} .. "
+    where = (f"t = {st['t_start_s']:.3f} .. {st['t_end_s']:.3f} s; lambda {_f(r['lambda']['min'], '.1f')} .. "
              f"{_f(r['lambda']['max'], '.1f')} ({r['lambda']['messages']} flight-condition samples)")
+    if st["messages"]:
+        L.append(f"states: {st['used']} used of {st['messages']} ({st['duplicates']} duplicates, rejected "
+                 f"{sum(st['rejected'].values())}) at {_f(st['rate_hz'], '.0f')} Hz, {where}")
+    else:
+        L.append(f"states: none recorded (sensors only), {where}")
     s = r["settings"]
     sen = r.get("sensors", {})
     if sen.get("messages"):
@@ -160,7 +168,9 @@ def format_report(r: dict[str, Any]) -> str:
              f"angle from {s['angle_source']}, warnings from {s['warning_source']}"
              + (f" (from: {', '.join(f'{k} <- {v}' for k, v in r['settings_from'].items())})"
                 if r["settings_from"] else ""))
-    if st["missing"]:
+    if not st["messages"]:
+        pass
+    elif st["missing"]:
         L.append(f"LOSS: {st['missing']} states missing from the recording ({st['gaps']} gaps, largest "
                  f"{1e3 * st['largest_gap_s']:.1f} ms; the plant publishes every {1e3 * st['period_s']:.3f} ms)")
     else:

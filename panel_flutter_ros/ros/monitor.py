@@ -525,6 +525,7 @@ class MonitorNode(Node):
                                 message=pipe.reason, hardware_id=hw,
                                 values=[KeyValue(key="level", value="none" if level is None else level.name),
                                         KeyValue(key="sources", value=",".join(pipe.warning_names())),
+                                        KeyValue(key="angle_source", value=pipe.angle_source()),
                                         KeyValue(key="changes", value=str(len(self._combined_changes)))])
         out.append(warn)
         return out

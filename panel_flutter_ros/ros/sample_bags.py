@@ -23,8 +23,8 @@ Runs (``--runs``):
 * ``sensors`` — what a wind-tunnel test article records: the plant's 9 accelerometers (``acc9``,
   5 % noise) and no state. The monitor gets no state either (its ``state`` is remapped away): its
   output-only ``sensors`` estimator (0.5 s window) makes the warnings (``warning_source: sensors``),
-  the model estimator runs on the sensors' clock. Lambda 330 -> 560 at 120 /s (1.85 s) through the
-  boundary (t = 1.80 s). The bag holds no ``state`` (9 channels instead of 128 per sample): ~0.35 MB.
+  the model estimator runs on the sensors' clock. Lambda 430 -> 560 at 130 /s (1.0 s) through the
+  boundary (t = 0.89 s). The bag holds no ``state`` (9 channels instead of 128 per sample): 0.3 MB.
 
 State rate 2 kHz (the suite default) with 64 DOFs makes ~1 kB per state in the bag; the runs are
 short so that both fit in the 5 MB budget for samples in git. The monitor uses a 0.5 s data
@@ -86,8 +86,8 @@ RUNS: dict[str, SuiteRun] = {
                     "weighting": "identity", "actuators": "all", "sample_time": 5e-4, "delay_samples": 0,
                     "controller_period_samples": 1}),
     "sensors": SuiteRun(
-        "sensors", 1.85,
-        plant={"lambda": 330.0, "lambda_rate": 120.0, "lambda_max": 560.0, "real_time_factor": 0.1,
+        "sensors", 1.0,
+        plant={"lambda": 430.0, "lambda_rate": 130.0, "lambda_max": 560.0, "real_time_factor": 0.1,
                "turbulence_seed": 3, "sensors.layout": "acc9", "sensors.noise": 0.05, "sensors.seed": 3},
         monitor={"sensors.window": 0.5, "warning_source": "sensors", "angle_source": "sensors"},
         topics=["sensors", "sensors/layout", "dynamic_pressure", "lambda", "monitor/angle", "monitor/angle_model",
