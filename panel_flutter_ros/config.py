@@ -98,6 +98,9 @@ class AeroSpec:
     speed_of_sound: float = 295.07  # [m/s]
     air_density: float = 1.225  # [kg/m^3], used by the subsonic theory
     dynamic_pressure: float = 0.0  # theory parameter (lambda or lambda_1) of the default condition
+    # False drops the theory's aerodynamic damping matrix (e.g. piston theory without its w_t term,
+    # as the reference paper's undamped model); the stiffness and added mass stay.
+    aerodynamic_damping: bool = True
 
 
 @dataclass(frozen=True)
@@ -143,8 +146,12 @@ class PanelConfig:
     def with_damping(self, zeta: float) -> PanelConfig:
         return _replace(self, structural_damping=_number({"z": zeta}, "z", "structural_damping", lo=0.0))
 
+    def with_aerodynamic_damping(self, enabled: bool) -> PanelConfig:
+        """Same panel with the aerodynamic damping term switched on or off (``aero.aerodynamic_damping``)."""
+        return _replace(self, aero=_replace(self.aero, aerodynamic_damping=bool(enabled)))
 
-def _replace(cfg: PanelConfig, **changes: Any) -> PanelConfig:
+
+def _replace(cfg: Any, **changes: Any) -> Any:
     from dataclasses import replace
 
     return replace(cfg, **changes)
@@ -203,6 +210,13 @@ def _number(d: dict, key: str, path: str, *, default: float | None = None, lo: f
             u = f" {unit}" if unit else ""
             raise ConfigError(f"'{path}' = {v:g}{u} is outside the physically plausible range "
                               f"[{p_lo:g}, {p_hi:g}]{u} (PHYSICAL_RANGES['{physical}']; check the unit)")
+    return v
+
+
+def _boolean(d: dict, key: str, path: str, *, default: bool) -> bool:
+    v = d.get(key, default)
+    if not isinstance(v, bool):
+        raise ConfigError(f"'{path}' must be true or false, got {v!r}")
     return v
 
 
@@ -328,7 +342,8 @@ def _parse_fields(raw: Any, source: str) -> PanelConfig:
                     air_density=_number(a, "air_density", "aero.air_density", default=1.225, lo=0, lo_open=True,
                                         physical="air_density"),
                     dynamic_pressure=_number(a, "dynamic_pressure", "aero.dynamic_pressure", default=0.0, lo=0,
-                                             physical="dynamic_pressure"))
+                                             physical="dynamic_pressure"),
+                    aerodynamic_damping=_boolean(a, "aerodynamic_damping", "aero.aerodynamic_damping", default=True))
 
     zeta = _number(_section(raw, "damping", "damping", required=False), "structural_zeta",
                    "damping.structural_zeta", default=0.0, lo=0.0, hi=1.0)
@@ -421,12 +436,12 @@ def read_yaml(path: Path, what: str = "file", max_bytes: int = MAX_PANEL_FILE_BY
         raise ConfigError(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from None
 
 
-def resolve_embedded(name: str) -> Path | None:
-    """Path of a panel shipped inside the package (``ss_square`` or ``ss_square.yaml``)."""
+def resolve_embedded(name: str, folder: str = "panels") -> Path | None:
+    """Path of a file shipped inside the package under ``data/<folder>`` (``ss_square`` or ``ss_square.yaml``)."""
     stem = Path(name).name
     if not stem.endswith(".yaml"):
         stem += ".yaml"
-    ref = resources.files("panel_flutter_ros").joinpath("data", "panels", stem)
+    ref = resources.files("panel_flutter_ros").joinpath("data", folder, stem)
     if ref.is_file():
         return Path(str(ref))
     return None

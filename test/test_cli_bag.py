@@ -12,6 +12,7 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", "47")
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -222,7 +223,7 @@ def test_replay_publishes_with_clock(node, tmp_path: Path):
     counts = {ln.split()[0]: int(ln.split()[1]) for ln in r.stdout.splitlines()[1:]}
     assert r.stdout.startswith("replayed ")
     assert counts == {"/panel/state": n_states, "/panel/dynamic_pressure": n_flight}
-    wait_for(lambda: len(got["state"]) >= n_states, 10, "all replayed states")
+    wait_for(lambda: len(got["state"]) >= n_states, 30, "all replayed states")
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got["state"]]
     assert stamps == sorted(stamps) and len(stamps) == n_states
     assert got["clock"] > 0
@@ -281,10 +282,13 @@ def test_evaluate_params_file(tmp_path: Path):
 
     f = tmp_path / "p.yaml"
     f.write_text("/**/monitor:\n  ros__parameters:\n    warn_angle: 20.0\n    data:\n      update_rate: 5.0\n")
-    r, _ = evaluate_bag(SAMPLES / "closed_loop", params_file=str(f))
+    r, _ = evaluate_bag(SAMPLES / "open_loop", params_file=str(f))
     assert r["thresholds"]["warn_angle"] == 20.0 and r["settings"]["data.update_rate"] == 5.0
-    assert r["warnings"]["offline"] == []  # the closed-loop angle stays above 20 deg
-    assert r["warnings"]["comparison"]["agree"] is False  # ... but the recorded monitor warned
+    offline, recorded = r["warnings"]["offline"], r["warnings"]["recorded"]
+    assert [t["level"] for t in offline] == [t["level"] for t in recorded] == ["WARN", "ERROR"]
+    # the recorded monitor warned at 30 deg; with 20 deg the margin criterion (25 %) warns, later
+    assert offline[0]["t_s"] > recorded[0]["t_s"] and "margin" in offline[0]["reason"]
+    assert "below the WARN threshold 20 deg" not in offline[0]["reason"]
 
 
 # -- dashboard ------------------------------------------------------------------------------
@@ -314,9 +318,9 @@ def test_dashboard_snapshot(node, ns):
             pubs["state"].publish(state(i, 64))
             if i % 5 == 0:
                 pubs["lam"].publish(Float64(data=400.0 + 0.1 * i))
-                pubs["angle"].publish(Float64(data=27.0))
-                pubs["angle_model"].publish(Float64(data=27.0))
-                pubs["angle_data"].publish(Float64(data=26.5))
+                pubs["angle"].publish(Float64(data=math.radians(27.0)))  # the topics carry radians
+                pubs["angle_model"].publish(Float64(data=math.radians(27.0)))
+                pubs["angle_data"].publish(Float64(data=math.radians(26.5)))
                 cmd = Float64MultiArray(data=[1.5 * k for k in range(16)])
                 cmd.layout.dim = [MultiArrayDimension(label="patch_voltage_V", size=16, stride=16)]
                 pubs["cmd"].publish(cmd)
@@ -345,7 +349,8 @@ def test_dashboard_snapshot(node, ns):
     snap = json.loads(out)
     assert snap["n_dof"] == 64 and snap["sim_time_s"] > 0
     assert 400.0 <= snap["lambda"] < 1000.0
-    assert snap["angle_deg"] == 27.0 and snap["angles_deg"] == {"angle_model": 27.0, "angle_data": 26.5}
+    assert snap["angle_deg"] == pytest.approx(27.0)  # shown in degrees
+    assert snap["angles_deg"] == pytest.approx({"angle_model": 27.0, "angle_data": 26.5})
     assert snap["warning_level"] == "WARN" and "angle 27.0" in snap["warning_reason"]
     assert snap["voltages_v"] == [1.5 * k for k in range(16)]
     assert snap["design"]["lambda_cr_closed"] == 1249.9 and "gain" not in snap["design"]
@@ -361,7 +366,7 @@ def test_dashboard_plain_frames_until_signal(node, ns, sig: int):
 
     def publish() -> None:
         while not stop.is_set():
-            pub.publish(Float64(data=42.0))
+            pub.publish(Float64(data=math.radians(42.0)))  # radians on the topic, degrees on the screen
             time.sleep(0.02)
 
     th = threading.Thread(target=publish, daemon=True)

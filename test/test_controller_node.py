@@ -1,5 +1,5 @@
 """The ``controller`` node over real DDS (loopback only): one command per state (u = -G x, the
-stamp echoed), zero volts when disabled (parameter and ~/enable) and when the state is stale,
+stamp echoed), zero volts when disabled (parameter and ~/enable), silent when the state is stale,
 saturation counted, invalid parameters and failed designs rejected with reasons, bad states
 reported on /diagnostics and never answered, latched JSON design summary, SIGINT shutdown."""
 
@@ -11,6 +11,7 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", "58")
 
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -56,8 +57,10 @@ def answers(probe: Probe) -> dict[int, np.ndarray]:
 
 def start(ctx, ns: str, **over):
     probe = Probe(ctx, ns)
-    ctl = ControllerNode(namespace=ns, context=ctx, parameter_overrides={"predict_boundary": False,
-                                                                         "state_source": "probe", **over})
+    # delay 0 unless a test asks: then u = -G x exactly (the delayed law is tested on its own below)
+    ctl = ControllerNode(namespace=ns, context=ctx,
+                         parameter_overrides={"predict_boundary": False, "delay_samples": 0, "state_source": "probe",
+                                              **over})
     sp = Spinner(ctx, probe, ctl)
     wait_for(lambda: probe.state_pub.get_subscription_count() >= 1 and probe.designs
              and ctl.count_subscribers(f"{ns}/piezo_command") >= 1, 20, "discovery and design summary")
@@ -106,13 +109,11 @@ def test_feedback_enable_disable_and_stale_watchdog() -> None:
             wait_for(lambda: t in answers(probe), 10, "answer after enabling")
             np.testing.assert_allclose(answers(probe)[t], -G @ small_state(11), rtol=1e-12)
 
-            # stale: no state for state_timeout -> zeros (no stamp echo), reported
+            # stale: no state for state_timeout -> reported, and no command that answers no state
             n = len(probe.commands)
-            wait_for(lambda: len(probe.commands) > n + 3, 10, "watchdog zero commands")
-            tail = list(probe.commands)[n:]
-            assert all(echo(c) is None and not np.any(c.data) and len(c.data) == 16 for c in tail)
             wait_for(lambda: any(int(d[3].get("state_stale_count", "0")) >= 1 for d in probe.diag_of("controller")),
                      10, "state_stale on /diagnostics")
+            assert all(echo(c) is not None for c in list(probe.commands)[n:])
         finally:
             sp.close()
 
@@ -248,7 +249,7 @@ def test_latched_summary_with_predicted_boundaries() -> None:
             sp.close()
 
 
-def test_controller_process_zero_when_no_state_and_sigint() -> None:
+def test_controller_process_silent_without_state_and_sigint() -> None:
     ns = "/t_ctl_proc"
     proc = _spawn(["panel_flutter_ros.ros.controller", "--ros-args", "-r", f"__ns:={ns}",
                    "-p", "predict_boundary:=false", "-p", "state_source:=probe"])
@@ -257,9 +258,12 @@ def test_controller_process_zero_when_no_state_and_sigint() -> None:
             probe = Probe(ctx, ns)
             sp = Spinner(ctx, probe)
             try:
-                wait_for(lambda: len(probe.commands) > 3 or proc.poll() is not None, 60, "zero commands")
+                wait_for(lambda: probe.state_pub.get_subscription_count() >= 1 or proc.poll() is not None, 60,
+                         "the controller process subscribed to state")
                 assert proc.poll() is None, proc.communicate()[1]
-                assert all(not np.any(c.data) for c in probe.commands)
+                wait_for(lambda: any(d[1] == 1 and "waiting for state" in d[2] for d in probe.diag_of("controller")),
+                         20, "WARN 'waiting for state' on /diagnostics")
+                assert not probe.commands  # nothing answers no state
                 probe.state_pub.publish(state_msg(500_000, small_state(3)))
                 wait_for(lambda: 500_000 in answers(probe), 10, "answer from the process")
                 assert np.any(answers(probe)[500_000])
@@ -293,8 +297,8 @@ def test_sampled_design_default_and_sample_time_parameter() -> None:
         try:
             s = probe.designs[-1]
             assert s["sample_time"] == 5e-4 and s["design_kind"].startswith("discrete-time")
-            assert s["modes"] == 8 and s["q"] == 3e7 and "sampled-data" in s["boundary_kind"]
-            ref = design_lqr(MODEL, "all", 410.0, 3e7, n_modes=8, sample_time=5e-4).require()
+            assert s["modes"] == 8 and s["q"] == 3e6 and "sampled-data" in s["boundary_kind"]
+            ref = design_lqr(MODEL, "all", 410.0, 3e6, n_modes=8, sample_time=5e-4).require()
             np.testing.assert_allclose(np.asarray(s["gain"]), ref.gain, rtol=1e-12, atol=1e-12 * np.abs(ref.gain).max())
             for bad, words in ((-1e-4, ">= 0"), (float("nan"), "finite")):
                 r = ctl.set_parameters([Parameter("sample_time", value=bad)])[0]
@@ -310,8 +314,81 @@ def test_sampled_design_default_and_sample_time_parameter() -> None:
             assert r.successful, r.reason
             wait_for(lambda: probe.designs[-1]["sample_time"] == 0.0, 10, "continuous-time design summary")
             assert probe.designs[-1]["design_kind"] == "continuous-time"
-            ref_c = design_lqr(MODEL, "all", 410.0, 3e7, n_modes=8).require()
+            ref_c = design_lqr(MODEL, "all", 410.0, 3e6, n_modes=8).require()
             np.testing.assert_allclose(np.asarray(probe.designs[-1]["gain"]), ref_c.gain, rtol=1e-12,
                                        atol=1e-12 * np.abs(ref_c.gain).max())
         finally:
             sp.close()
+
+
+def test_default_delay_compensated_law_and_controller_period() -> None:
+    """The default design compensates one period of loop delay: u_k = -(G_x x_k + G_u u_{k-1}), exactly the
+    control core's DelayedController; with controller_period_samples 2 only states stamped at multiples of
+    1 ms are answered."""
+    from panel_flutter_ros.control.delayed import DelayedController, LoopTiming, design_delayed_lqr
+
+    ns = "/t_ctl_delay"
+    with ros() as ctx:
+        probe, _ctl, sp = start(ctx, ns, delay_samples=1)
+        try:
+            s = probe.designs[-1]
+            assert s["delay_samples"] == 1 and s["controller_period"] == 1 and len(s["delay_gain"]) == 16
+            ref = design_delayed_lqr(MODEL, "all", 410.0, 3e6, n_modes=8, timing=LoopTiming(5e-4, 1, 1))
+            np.testing.assert_allclose(np.asarray(s["gain"]), ref.gain_x, rtol=1e-10, atol=1e-12)
+            law = DelayedController(ref)
+            for k in range(1, 6):
+                t, x = k * 500_000, small_state(40 + k)
+                probe.state_pub.publish(state_msg(t, x))
+                wait_for(lambda t=t: t in answers(probe), 10, f"answer to the state at {t} ns")
+                np.testing.assert_allclose(answers(probe)[t], law.step(x, sample=k), rtol=1e-9, atol=1e-12)
+        finally:
+            sp.close()
+    with ros() as ctx:
+        probe, _ctl, sp = start(ctx, "/t_ctl_period", delay_samples=1, controller_period_samples=2)
+        try:
+            for k in range(1, 7):
+                t = k * 500_000
+                probe.state_pub.publish(state_msg(t, small_state(60 + k)))
+                if k % 2 == 0:
+                    wait_for(lambda t=t: t in answers(probe), 10, f"answer to the state at {t} ns")
+            assert sorted(answers(probe)) == [1_000_000, 2_000_000, 3_000_000]  # the odd stamps are not samples
+        finally:
+            sp.close()
+
+
+def test_controller_answers_the_newest_state_not_a_queue() -> None:
+    """A controller that could not keep up acts on the newest state (depth-1 input), never on queued old ones:
+    states published while it was not spinning get one answer, to the last of them."""
+    from rclpy.executors import SingleThreadedExecutor
+    from test_plant_node import Probe
+
+    ns = "/t_ctl_newest"
+    with ros() as ctx:
+        probe = Probe(ctx, ns)
+        probe_spin = Spinner(ctx, probe)
+        ctl = ControllerNode(namespace=ns, context=ctx,
+                             parameter_overrides={"predict_boundary": False, "delay_samples": 0})
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(ctl)
+        try:
+            wait_for(lambda: probe.state_pub.get_subscription_count() >= 1
+                     and ctl.count_publishers(f"{ns}/state") >= 1, 20, "discovery")
+            stamps = [k * 500_000 for k in range(1, 41)]
+            for t in stamps:  # the controller is not spinning: these pile up in front of it
+                probe.state_pub.publish(state_msg(t, small_state(t // 500_000)))
+            wait_for(lambda: ctl.count_subscribers(f"{ns}/state") >= 1, 5, "graph")
+            time.sleep(0.5)  # let DDS deliver everything to the controller's reader (depth 1 keeps the last)
+            deadline = time.monotonic() + 10
+            while ctl.commands == 0 and time.monotonic() < deadline:
+                ex.spin_once(timeout_sec=0.05)
+            for _ in range(20):
+                ex.spin_once(timeout_sec=0.02)
+            while stamps[-1] not in answers(probe) and time.monotonic() < deadline + 10:
+                ex.spin_once(timeout_sec=0.02)
+            got = sorted(answers(probe))
+            # each answer is to the newest state delivered by then (on an idle machine: only the last one)
+            assert got[-1] == stamps[-1] and len(got) < len(stamps) // 4, got
+        finally:
+            ex.remove_node(ctl)
+            ctl.destroy_node()
+            probe_spin.close()

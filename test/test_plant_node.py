@@ -40,6 +40,7 @@ from std_srvs.srv import Trigger
 from panel_flutter_ros.analysis.statespace import discretize, state_matrices
 from panel_flutter_ros.interfaces.command import PiezoCommand
 from panel_flutter_ros.interfaces.state import stamp_to_ns
+from panel_flutter_ros.interfaces.topics import split_status_name
 from panel_flutter_ros.ros.controller import ControllerNode
 from panel_flutter_ros.ros.messages import command_msg
 from panel_flutter_ros.ros.plant import PlantNode
@@ -132,8 +133,10 @@ class Probe(Node):
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for s in msg.status:
-            if s.name.startswith(self.ns + "/"):
-                self.diag.append((s.name, s.level[0] if isinstance(s.level, bytes) else s.level, s.message,
+            node, part = split_status_name(s.name)  # 'panel_flutter_ros: /ns/plant' -> '/ns/plant'
+            if node.startswith(self.ns + "/"):
+                name = f"{node}: {part}" if part else node
+                self.diag.append((name, s.level[0] if isinstance(s.level, bytes) else s.level, s.message,
                                   {kv.key: kv.value for kv in s.values}))
 
     def diag_of(self, node: str) -> list:
@@ -165,14 +168,15 @@ def xvec(m: JointState) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------- tests
 def test_rate_names_units_clock_and_impulse() -> None:
-    """Real-time state with the model's DOF labels; stamps exactly 0.5 ms of sim time apart; the
-    stamped flight condition, lambda and /clock published; an impulse gives exactly W' = M^-1 f
-    (SI, m/s) on a resting panel. (Achieved wall-clock rates: bench/realtime.py, not a test.)"""
+    """Real-time state on simulation-time stamps (time_base sim) with the model's DOF labels; stamps
+    exactly 0.5 ms of sim time apart; the stamped flight condition, lambda and /clock published; an
+    impulse gives exactly W' = M^-1 f (SI, m/s) on a resting panel. (Achieved wall-clock rates:
+    bench/realtime.py, not a test.)"""
     ns = "/t_plant_rate"
     with ros() as ctx:
         probe = Probe(ctx, ns)
         plant = PlantNode(namespace=ns, context=ctx, parameter_overrides={
-            "lambda": 0.0, "turbulence_intensity": 0.0, "real_time_factor": 1.0})
+            "lambda": 0.0, "turbulence_intensity": 0.0, "real_time_factor": 1.0, "time_base": "sim"})
         sp = Spinner(ctx, probe, plant)
         try:
             wait_for(lambda: len(probe.states) > 200, 20, "first states")
@@ -213,6 +217,43 @@ def test_rate_names_units_clock_and_impulse() -> None:
             assert model.labels[j].endswith(".w")
             # 0.01 N s on one node of a 0.45 kg panel: about 1 m/s locally (m/s, not mm/s or in/s)
             assert 0.3 < np.abs(first.velocity[j]) < 3.0
+        finally:
+            sp.close()
+
+
+def test_real_time_stamps_are_ros_time_and_echoes_map_back() -> None:
+    """Real time without lock-step (time_base auto -> ros): state, dynamic_pressure and /diagnostics
+    stamps are ROS time (uniform 0.5 ms apart, near the wall clock), the frame is the namespace, no
+    /clock is published, a command echoing a ROS-time stamp is accepted (mapped back to sim time),
+    and a change to a speed that would break the time base is rejected with the reason."""
+    ns = "/t_plant_rostime"
+    with ros() as ctx:
+        probe = Probe(ctx, ns)
+        plant = PlantNode(namespace=ns, context=ctx, parameter_overrides={"lambda": 100.0})
+        sp = Spinner(ctx, probe, plant)
+        try:
+            assert plant.time_base == "ros" and plant.frame_id == "t_plant_rostime"
+            wait_for(lambda: len(probe.states) > 400 and probe.flights, 30, "states")
+            now = time.time_ns()
+            msgs = list(probe.states)
+            stamps = np.array([stamp_to_ns(m.header.stamp) for m in msgs])
+            assert np.all(np.diff(stamps) == 500_000)
+            assert abs(stamps[-1] - now) < 30e9, "state stamps are not ROS (wall) time"
+            assert all(m.header.frame_id == "t_plant_rostime" for m in msgs[:5])
+            assert all(abs(t - now) < 30e9 and (t - stamps[0]) % 500_000 == 0 for t, _ in probe.flights)
+            assert probe.clock == [], "a plant on ROS time must not publish /clock"
+            # an answer to a published state, echoing its ROS-time stamp, is accepted
+            received = plant.sim.commands.stats.received
+            probe.cmd_pub.publish(make_command(np.full(16, 1.0), int(stamps[-1])))
+            wait_for(lambda: plant.sim.commands.stats.received > received, 10, "the echoed command accepted")
+            assert plant.sim.commands.stats.rejected == 0
+            wait_for(lambda: any("time_base" in d[3] for d in probe.diag_of("plant")), 20, "plant diagnostics")
+            kv = next(d[3] for d in reversed(probe.diag_of("plant")) if "time_base" in d[3])
+            assert kv["time_base"] == "ros" and float(kv["stamp_lag_s"]) < 30.0
+            res = plant.set_parameters([Parameter("real_time_factor", value=0.0)])[0]
+            assert not res.successful and "time_base is 'ros'" in res.reason
+            res = plant.set_parameters([Parameter("lock_step", value=True)])[0]
+            assert not res.successful and "lock_step false" in res.reason
         finally:
             sp.close()
 
@@ -282,9 +323,10 @@ def test_lock_step_closed_loop_reproduces_offline_simulation() -> None:
     with ros() as ctx:
         probe = Probe(ctx, ns)
         ctl = ControllerNode(namespace=ns, context=ctx, parameter_overrides={
-            "predict_boundary": False, "modes": 4, "q": 1e6, "lambda_design": 410.0})
+            "predict_boundary": False, "modes": 4, "q": 1e6, "lambda_design": 410.0, "delay_samples": 0})
         plant = PlantNode(namespace=ns, context=ctx, start=False, parameter_overrides={
             "lambda": lam, "lock_step": True, "real_time_factor": 0.0, "turbulence_intensity": intensity,
+            "delay_samples": 0,
             "turbulence_seed": seed, "lock_step_timeout": 0.2})
         sp = Spinner(ctx, probe, ctl, plant)
         try:
@@ -369,8 +411,13 @@ def test_bad_and_stale_commands_reported_never_nan() -> None:
             assert "NaN or inf" in reasons or "expected 16" in reasons
             assert any(d[1] >= 1 for d in rec), "bad commands did not raise the level to WARN"
 
-            # a valid command, then silence: 0 V after command_timeout, reported
+            # a command that answers no state, and one echoing a state the plant never published: rejected
+            n_rej = plant.sim.commands.stats.rejected
             probe.cmd_pub.publish(make_command(np.full(16, 20.0)))
+            probe.cmd_pub.publish(make_command(np.full(16, 20.0), stamp_to_ns(probe.states[-1].header.stamp) + 250))
+            wait_for(lambda: plant.sim.commands.stats.rejected >= n_rej + 2, 10, "rejection of unanswered/forged")
+            # a valid command (answering a published state), then silence: 0 V after command_timeout, reported
+            probe.cmd_pub.publish(make_command(np.full(16, 20.0), stamp_to_ns(probe.states[-1].header.stamp)))
             wait_for(lambda: plant.sim.commands.stats.received >= 1, 10, "valid command")
             wait_for(lambda: diag_has("command_stale_count", 1), 10, "command_stale on /diagnostics")
             assert plant.sim.commands.stats.stale_periods > 0
@@ -401,7 +448,8 @@ def test_divergence_guard_holds_reports_error_and_reset_recovers() -> None:
             assert all(np.array_equal(tail[0], x) for x in tail), "state not held after divergence"
             w = np.abs(tail[0][: plant.n][plant.structure.model.translation_mask]).max()
             assert 1e-6 < w < 1.0
-            plant.set_parameters([Parameter("lambda", value=100.0)])
+            # a stable condition and a limit the turbulence cannot reach, else the run diverges again at once
+            plant.set_parameters([Parameter("lambda", value=100.0), Parameter("divergence_limit", value=0.01)])
             res = probe.call(Trigger, "plant/reset", Trigger.Request())
             assert res.success
             wait_for(lambda: not plant.sim.held, 10, "reset clears the hold")
@@ -415,22 +463,57 @@ def _spawn(args: list[str]) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_process_namespace_remap_and_clean_signal_shutdown(sig: signal.Signals) -> None:
-    """`__ns:=` remaps the default /panel namespace; SIGINT/SIGTERM: exit code 0, no traceback."""
-    ns = f"/t_wing_{sig.name.lower()}"
-    proc = _spawn(["panel_flutter_ros.ros.plant", "--ros-args", "-r", f"__ns:={ns}",
+def test_plant_controller_closes_the_loop_in_process_on_time() -> None:
+    """The combined deployment: every controller slot gets its own command (the controller is called
+    by the stepping thread, so process stalls cannot make a command late), the commands are
+    published for observers, and a ``piezo_command`` from the network is not taken."""
+    from panel_flutter_ros.ros.plant_controller import build
+
+    ns = "/t_pc_inproc"
+    with ros() as ctx:
+        probe = Probe(ctx, ns)
+        ctl, plant = build(ns, {"lambda": 700.0, "turbulence_intensity": 5.0}, {"predict_boundary": False},
+                           context=ctx)
+        sp = Spinner(ctx, probe, ctl, plant)
+        try:
+            stats = plant.sim.commands.stats
+            wait_for(lambda: stats.on_time > 2000, 120, "2000 controller slots")
+            assert stats.late == 0 and stats.rejected == 0 and stats.stale_periods == 0, stats
+            assert stats.received >= stats.on_time
+            # 700 is above the open-loop boundary (545): held only if the loop were not closed
+            assert not plant.sim.held and np.any(plant.sim.applied)
+            wait_for(lambda: len(probe.commands) > 100, 30, "piezo_command published for observers")
+            # the plant does not subscribe piezo_command: only the probe does (graph discovery may lag)
+            wait_for(lambda: plant.count_subscribers(f"{ns}/piezo_command") == 1, 20, "the probe's subscription")
+            time.sleep(0.5)
+            assert plant.count_subscribers(f"{ns}/piezo_command") == 1
+        finally:
+            sp.close()
+
+
+@pytest.mark.parametrize(("module", "sig"), [("plant", signal.SIGINT), ("plant", signal.SIGTERM),
+                                             ("plant_controller", signal.SIGINT)])
+def test_process_namespace_remap_and_clean_signal_shutdown(module: str, sig: signal.Signals) -> None:
+    """`__ns:=` remaps the default /panel namespace; SIGINT/SIGTERM: exit code 0, no traceback.
+
+    ``plant_controller`` spins rclpy's EventsExecutor, whose ``spin()`` ignored SIGINT (the
+    process kept running under ``ros2 launch``); the loop is closed here, so commands flow too.
+    """
+    ns = f"/t_wing_{module}_{sig.name.lower()}"
+    proc = _spawn([f"panel_flutter_ros.ros.{module}", "--ros-args", "-r", f"__ns:={ns}",
                    "-p", "turbulence_intensity:=5.0"])
     try:
         with ros() as ctx:
             probe = Probe(ctx, ns)
             sp = Spinner(ctx, probe)
             try:
-                wait_for(lambda: len(probe.states) > 20 or proc.poll() is not None, 40, f"states on {ns}/state")
+                wait_for(lambda: len(probe.states) > 20 or proc.poll() is not None, 60, f"states on {ns}/state")
                 assert proc.poll() is None, proc.communicate()[1]
                 # graph information arrives separately from data: wait for it too
                 wait_for(lambda: ("plant", ns) in probe.get_node_names_and_namespaces(), 20,
                          f"node plant in {ns} in the ROS graph")
+                if module == "plant_controller":
+                    wait_for(lambda: len(probe.commands) > 20, 60, f"commands on {ns}/piezo_command")
             finally:
                 sp.close()
         proc.send_signal(sig)

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -36,6 +37,11 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from panel_flutter_ros.bag import BagWriter, bag_info
 from panel_flutter_ros.cli.evaluate import evaluate_bag
+from panel_flutter_ros.interfaces.topics import split_status_name
+
+
+def bag_metadata(path: Path) -> dict:
+    return yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "bags" / "samples"
@@ -52,13 +58,16 @@ TYPES = {
     f"{NS}/monitor/warning": "diagnostic_msgs/msg/DiagnosticStatus",
     f"{NS}/piezo_command": "std_msgs/msg/Float64MultiArray",
     f"{NS}/controller/design": "std_msgs/msg/String",
+    f"{NS}/applied_command": "sensor_msgs/msg/JointState",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/clock": "rosgraph_msgs/msg/Clock",
 }
-# What each sample must hold: sim duration, lambda range, warning levels in order.
+# What each sample must hold: sim duration, lambda range, warning levels in order (changes from OK;
+# the closed-loop run starts at 88 % of the open-loop boundary: WARN until the monitor has verified
+# from the plant's applied voltages that the loop is closed, then OK).
 EXPECT = {
     "open_loop": {"duration": 1.38, "lam": (390.0, 560.0), "levels": ["WARN", "ERROR"], "controller": False},
-    "closed_loop": {"duration": 0.70, "lam": (480.0, 585.0), "levels": ["WARN"], "controller": True},
+    "closed_loop": {"duration": 0.70, "lam": (480.0, 585.0), "levels": ["WARN", "OK"], "controller": True},
 }
 # evaluate runs the monitor's own pipeline on the recorded inputs (the flight condition is stamped), so
 # it reproduces the recorded outputs exactly (docs/recording.md):
@@ -66,6 +75,10 @@ MODEL_MAX_DEG = 1e-9
 DATA_MAX_DEG = 1e-6  # data estimator before the flutter boundary (past it: round-off of the growing sums)
 TRANSITION_S = 1e-3  # the same update instants
 LEVEL = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+
+#: sample bags checked elsewhere: the sensors-only run (test/test_sensor_replay.py)
+OTHER_SAMPLES = ("sensors",)
 
 
 def samples() -> list[str]:
@@ -107,8 +120,8 @@ def test_samples_within_budget_and_documented():
     files = [f for f in SAMPLES.rglob("*") if f.is_file()]
     total = sum(f.stat().st_size for f in files)
     assert total <= BUDGET, f"sample bags take {total / 1e6:.2f} MB > 5 MB"
-    assert sorted(p.name for p in SAMPLES.iterdir()) == samples()
-    for name in samples():
+    assert sorted(p.name for p in SAMPLES.iterdir()) == sorted([*samples(), *OTHER_SAMPLES])
+    for name in [*samples(), *OTHER_SAMPLES]:
         assert sorted(f.name for f in (SAMPLES / name).iterdir()) == sorted(["metadata.yaml", f"{name}_0.mcap"])
     readme = (REPO / "bags" / "README.md").read_text()
     assert "python -m panel_flutter_ros.ros.sample_bags" in readme
@@ -160,12 +173,15 @@ def test_rosbags_reader(name: str, labels: list[str]):
     assert [m.data for _, m in msgs[f"{NS}/monitor/angle"]] == [m.data for _, m in msgs[f"{NS}/monitor/angle_model"]]
     warnings = [m for _, m in msgs[f"{NS}/monitor/warning"]]
     levels = [LEVEL[int(w.level)] for w in warnings]
-    # nothing before the first estimate (OK), then the changes; STALE once the plant stopped
-    assert levels[0] == "OK" and "no estimate" not in warnings[0].message
-    assert [lv for lv in levels[1:] if lv != "STALE"] == exp["levels"]
-    monitor_status = [s for _, a in msgs["/diagnostics"] for s in a.status if s.name.startswith(f"{NS}/monitor")]
-    assert {s.name for s in monitor_status} >= {f"{NS}/monitor", f"{NS}/monitor: model estimator",
-                                                 f"{NS}/monitor: data estimator"}
+    # nothing before the first estimate, then the changes; STALE once the plant stopped
+    assert "no estimate" not in warnings[0].message
+    published = [lv for lv in levels if lv != "STALE"]
+    assert (published[1:] if published[0] == "OK" else published) == exp["levels"]
+    assert all(0.0 <= m.data <= math.pi / 2 + 1e-12 for _, m in msgs[f"{NS}/monitor/angle_model"])  # radians
+    assert bag_metadata(SAMPLES / name)["custom_data"]["panel_flutter_ros.angle_unit"] == "rad"
+    parts = {split_status_name(s.name) for _, a in msgs["/diagnostics"] for s in a.status}
+    assert {(f"{NS}/monitor", p) for p in ("", "model estimator", "data estimator")} <= parts
+    assert {(f"{NS}/plant", "")} <= parts
     if exp["controller"]:
         cmds = [m for _, m in msgs[f"{NS}/piezo_command"]]
         answered = {int(d.label.split("=")[1]) for m in cmds for d in m.layout.dim if d.label.startswith("state_")}
@@ -268,7 +284,7 @@ class Listener:
 
     def _angle(self, msg) -> None:
         with self.lock:
-            self.angle_data.append(msg.data)
+            self.angle_data.append(math.degrees(msg.data))  # the topic carries radians
 
     def close(self) -> None:
         import rclpy
@@ -290,7 +306,7 @@ def transitions(warnings: list) -> list[tuple[str, float]]:
             prev = prev or level
             continue
         if level != prev:
-            out.append((level, float(kv.get(f"{src}_stamp_s", "nan"))))
+            out.append((level, float(kv.get("stamp_s", kv.get(f"{src}_stamp_s", "nan")))))
             prev = level
     return out
 
@@ -328,8 +344,8 @@ def live_monitor() -> Iterator[Listener]:
 def test_live_monitor_fed_by_replay_gives_the_same_warnings(name: str, live_monitor: Listener, evaluated):
     bag = SAMPLES / name
     topics = [f"{NS}/state", f"{NS}/dynamic_pressure"]
-    if EXPECT[name]["controller"]:
-        topics.append(f"{NS}/controller/design")
+    if EXPECT[name]["controller"]:  # the monitor verifies the loop from the voltages the plant applied
+        topics += [f"{NS}/controller/design", f"{NS}/applied_command"]
     # The flight condition is stamped: the replay speed does not change which lambda a state gets.
     r = cli("replay", str(bag), "--rate", "3", "--topics", *topics, "--no-clock", "--wait-for-subscribers", "20")
     assert r.returncode == 0, r.stderr
@@ -364,7 +380,8 @@ def record_plant(tmp_path: Path, seconds: float) -> tuple[int, dict[str, int], n
                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     plant = subprocess.Popen([sys.executable, "-m", "panel_flutter_ros.ros.sample_bags", "_plant",
                               "--subscribers", "1", "--ros-args", "-r", f"__ns:={ns}", "-p", f"stop_time:={seconds!r}",
-                              "-p", "real_time_factor:=1.0", "-p", "lambda:=300.0", "-p", "publish_clock:=false"],
+                              "-p", "real_time_factor:=1.0", "-p", "lambda:=300.0", "-p", "publish_clock:=false",
+                              "-p", "time_base:=sim"],
                              cwd=REPO, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                              text=True, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     try:

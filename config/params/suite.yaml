@@ -27,15 +27,22 @@
     dt: 0.0001                # (read-only) internal step [s] (exact zero-order-hold discretization)
     publish_rate: 2000.0      # (read-only) state rate [Hz]
     pressure_rate: 100.0      # dynamic_pressure rate [Hz]
-    publish_clock: true       # /clock with the simulation time
+    publish_clock: true       # /clock while the stamps are simulation time (not in real time: time_base)
     clock_rate: 100.0         # [Hz]
-    real_time_factor: 1.0     # 1 = wall clock; 0 = as fast as possible (use_sim_time:=true elsewhere)
+    real_time_factor: 1.0     # 1 = wall clock (stamps: ROS time); 0 = as fast as possible (sim time:
+                              # use_sim_time:=true elsewhere; lockstep.yaml, fast.yaml)
     turbulence_intensity: 5.0 # RMS pressure [Pa] of the band-limited turbulence (0 = off)
     turbulence_seed: 0
     turbulence_modes: 4       # forced in-vacuo modes
     turbulence_cutoff: 400.0  # low-pass [Hz], below the 1 kHz Nyquist frequency of the state rate
     lock_step: false          # true: wait for the controller's answer to every state (deterministic)
+    time_base: auto           # stamps: auto = ros in real time without lock-step, else sim (read-only)
+    frame_id: ""              # header.frame_id of state/dynamic_pressure; '' = the namespace (panel)
     lock_step_timeout: 0.5    # [s] wall: re-publish an unanswered state
+    controller_period_samples: 1  # (read-only) the controller acts on every N-th state; must match the controller
+    delay_samples: 1          # (read-only) a command acts 1 controller period after its state (the design
+                              # compensates it); must match the controller. 1 period = 0.5 ms: plant and
+                              # controller in one process (the launch default); docs/control_study.md section 11
     command_timeout: 0.05     # (read-only) [s] sim: older command (by receive time) -> 0 V
     divergence_limit: 0.01    # (read-only) [m] max |w| before the simulation holds (ERROR)
     actuators: all            # (read-only) all | end | interior | '1,2,13' | '1-4 13-16' (must match the controller)
@@ -47,13 +54,13 @@
 /**/controller:
   ros__parameters:
     enabled: true
-    q: 30000000.0             # LQR state weight (modal units)
+    q: 3000000.0              # LQR state weight (modal units)
     r: 1.0                    # LQR input weight [1/V^2]
     lambda_design: 410.0      # design point (0.8 x coalescence boundary 509)
     modes: 8                  # retained in-vacuo modes (up to 1226 Hz; the discrete design handles aliasing)
-    sample_time: 0.0005       # [s] discrete-time (ZOH) design for the plant's state period 1/publish_rate;
-                              # 0 = continuous-time design. Sampled-loop boundary 1229.5 (+125 %), 82 V peak
-                              # after a 0.01 N s impulse (docs/control_study.md, sampled-data designs)
+    sample_time: 0.0005       # [s] the plant's state period 1/publish_rate (discrete-time ZOH design)
+    controller_period_samples: 1
+    delay_samples: 1          # loop delay the design compensates: delayed-loop boundary 994.4 (+82 % over 545.45)
     weighting: identity       # identity | energy
     actuators: all            # (read-only) must match the plant
     v_max: 200.0              # (read-only) saturation [V]

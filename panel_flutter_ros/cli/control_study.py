@@ -36,8 +36,12 @@ from ..control.lqr import (
     modal_basis,
     sampled_spectral_radius,
 )
+from ..control.scaling import UNITS
 from ..model.panel import PanelModel
+from .delay_study import add_arguments as add_delay_arguments
+from .delay_study import format_delay_table, run_delay_study
 from .progress import Progress
+from .tables import aligned
 
 
 def _layout(text: str) -> str:
@@ -99,17 +103,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--actuators", nargs="+", type=_layout, metavar="LAYOUT",
                    help="one or more layouts: all | end | interior | element list such as 1,2,5 or 1-4,13-16 "
                         "(default: the config's piezo.actuators)")
-    p.add_argument("--lambda-design", nargs="+", type=_lambda, default=["0"], metavar="L",
+    p.add_argument("--lambda-design", nargs="+", type=_lambda, metavar="L",
                    help="design dynamic pressures; a value ending in %% is a percentage of the open-loop "
                         "boundary (default: 0)")
-    p.add_argument("--q", nargs="+", type=_positive, default=[1e6], metavar="Q", help="state weights (default 1e6)")
+    p.add_argument("--q", nargs="+", type=_positive, metavar="Q", help="state weights (default 1e6)")
     p.add_argument("--r", type=_positive, default=1.0, help="input weight R = r I (default 1, u in volts)")
-    p.add_argument("--modes", nargs="+", type=_modes, default=[None], metavar="N",
+    p.add_argument("--modes", nargs="+", type=_modes, metavar="N",
                    help="retained in-vacuo modes of the design model, or 'all' (default all)")
     p.add_argument("--weighting", choices=WEIGHTINGS, default="identity",
                    help="Q = q I (identity) or q blkdiag(Omega^2, I) (energy)")
     p.add_argument("--basis", choices=BASES, default="modal",
                    help="modal design (default) or direct LQR on the raw nodal state (demonstrates its failure)")
+    p.add_argument("--units", choices=UNITS, default="si",
+                   help="units of the design state that Q = q I weights: si (default), nondimensional "
+                        "(w/h, x/a, tau = omega_0 t) or nondimensional_input (also u = V / V_ref); "
+                        "see control/scaling.py")
+    p.add_argument("--no-aero-damping", action="store_true",
+                   help="drop the aerodynamic damping term (aero.aerodynamic_damping: false), as the reference "
+                        "paper's undamped model")
     p.add_argument("--method", choices=METHODS, default="scipy",
                    help="python-control Riccati back end (default scipy; slycot is less accurate here)")
     p.add_argument("--damping", type=float, help="override the structural modal damping ratio zeta_s")
@@ -128,6 +139,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--save", metavar="FILE.json", help="also write the JSON object to FILE.json")
     p.add_argument("--plot", metavar="FILE.png", help="closed-loop angle and largest real part versus lambda")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_delay_arguments(p)
     p.set_defaults(run=run)
 
 
@@ -142,7 +154,8 @@ def _resolve_lambda(spec: str, lam_open: float | None) -> float:
 def study(model: PanelModel, actuators: list[Any], lambda_designs: list[str], qs: list[float],
           modes: list[int | None], *, r: float = 1.0, weighting: str = "identity", basis: str = "modal",
           method: str = "scipy", impulse: Impulse | None = None, lam_max: float | None = None,
-          steps: int = 40, sample_time: float | None = None, quiet: bool = False) -> dict[str, Any]:
+          steps: int = 40, sample_time: float | None = None, quiet: bool = False,
+          units: str = "si") -> dict[str, Any]:
     """Run the grid; returns the JSON-ready dict (designs under ``designs``) plus ``_evaluations``."""
     imp = impulse or Impulse()
     layouts = [actuator_layout(model, a) for a in actuators]  # invalid layouts fail before any work
@@ -160,7 +173,8 @@ def study(model: PanelModel, actuators: list[Any], lambda_designs: list[str], qs
     rows = []
     for i, (lay, n, lam, q) in enumerate(grid):
         t1 = time.perf_counter()
-        d = design_lqr(model, lay, lam, q, r, n_modes=n, weighting=weighting, method=method, basis=basis)
+        d = design_lqr(model, lay, lam, q, r, n_modes=n, weighting=weighting, method=method, basis=basis,
+                       units=units)
         ev = evaluate_design(model, d, lam_open, impulse=imp, lam_max=lam_max, steps=steps)
         row = ev.to_json()
         if sample_time is not None:
@@ -182,7 +196,7 @@ def study(model: PanelModel, actuators: list[Any], lambda_designs: list[str], qs
         "lambda_cr_open": lam_open,
         "open_loop_frequency_hz": None if ob is None else ob.frequency_hz,
         "q_cr_open_pa": None if fc is None else fc.q,
-        "weighting": weighting, "r": r, "basis": basis, "method": method,
+        "weighting": weighting, "r": r, "basis": basis, "method": method, "units": units,
         "impulse": {"impulse_n_s": imp.impulse, "x_fraction": imp.x, "y_fraction": imp.y,
                     "dof": imp.load(model)[1]},
         "v_max": cfg.piezo.v_max, "c_p_n_per_v": layouts[0].c_p if layouts else None,
@@ -245,11 +259,7 @@ def format_table(res: dict[str, Any]) -> str:
             if sampled:
                 row.append(_fmt(d.get("sampled_spectral_radius"), ".4f"))
         table.append(row)
-    widths = [max(len(r[i]) for r in table) for i in range(len(head))]
-    for j, r in enumerate(table):
-        lines.append("  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True))))
-        if j == 0:
-            lines.append("  ".join("-" * w for w in widths))
+    lines += aligned(table)
     lines += ["", "lambda_cr: closed-loop stability boundary on the full FE model (gain fixed, lambda swept);",
               "'0 (stable a-b)': unstable already at lambda = 0, stable only for a < lambda < b;",
               "change%: versus the uncontrolled boundary with the same damping; reduced: the same on the design model;",
@@ -304,19 +314,24 @@ def run(args: argparse.Namespace) -> int:
         cfg = cfg.with_mesh(*mesh)
     if args.damping is not None:
         cfg = cfg.with_damping(args.damping)
+    if args.no_aero_damping:
+        cfg = cfg.with_aerodynamic_damping(False)
     if args.scan_steps < 2:
         raise ValueError("--scan-steps must be >= 2")
     model = PanelModel.from_config(cfg)
     actuators = args.actuators or [cfg.piezo.actuators]
-    for n in args.modes:
+    for n in args.modes or []:
         if n is not None:
             if n > model.n_dof:
                 raise ValueError(f"--modes {n}: the model has only {model.n_dof} modes")
             modal_basis(model, n)  # rejects counts that split a degenerate pair, before any long work
+    if args.delay_samples:
+        return _run_delay(model, args, actuators)
     imp = Impulse(args.impulse, *args.impulse_at)
-    res = study(model, actuators, args.lambda_design, args.q, args.modes, r=args.r, weighting=args.weighting,
+    res = study(model, actuators, args.lambda_design or ["0"], args.q or [1e6], args.modes or [None], r=args.r,
+                weighting=args.weighting,
                 basis=args.basis, method=args.method, impulse=imp, lam_max=args.lambda_max,
-                steps=args.scan_steps, sample_time=args.sample_time, quiet=args.quiet)
+                steps=args.scan_steps, sample_time=args.sample_time, quiet=args.quiet, units=args.units)
     if args.plot:
         plot_study(model, res, args.plot, quiet=args.quiet)
     public = {k: v for k, v in res.items() if not k.startswith("_")}
@@ -334,4 +349,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"panel-flutter control-study: error: every design failed ({len(failed)} of {len(failed)}): "
               f"{failed[0]['error'].split('. ')[0]}", file=sys.stderr)
         return 1
+    return 0
+
+
+def _run_delay(model: PanelModel, args: argparse.Namespace, actuators: list[Any]) -> int:
+    if args.basis != "modal":
+        raise ValueError("the delay study designs on the modal basis (--basis modal)")
+    res = run_delay_study(model, args, actuators)
+    public = {k: v for k, v in res.items() if not k.startswith("_")}
+    if args.save:
+        with open(args.save, "w") as fh:
+            json.dump(public, fh, indent=2)
+    print(json.dumps(public, indent=2) if args.json else format_delay_table(res))
     return 0

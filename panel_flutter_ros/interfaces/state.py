@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DOF_UNITS", "LossCounter", "StateReader", "StateSample", "dof_unit", "finite_array", "stamp_to_ns"]
+__all__ = ["DOF_UNITS", "JointReader", "LossCounter", "PlantSample", "StateReader", "StateSample", "dof_unit",
+           "finite_array", "stamp_to_ns"]
 
 #: SI unit of each DOF kind (the label suffix after the dot)
 DOF_UNITS = {"w": "m", "wx": "rad", "wy": "rad", "wxy": "1/m"}
@@ -63,27 +64,36 @@ class StateSample:
         return np.concatenate([self.W, self.Wd])
 
 
-class StateReader:
-    """Validates ``state`` JointState messages against the model's DOF labels.
+class JointReader:
+    """Validates stamped ``sensor_msgs/JointState`` messages against fixed, named channels.
 
-    Rejections (returned as None with :attr:`error` and :attr:`error_kind` set): wrong array
-    lengths, unknown or missing names, NaN/inf values, values beyond ``bounds`` (|x| per entry of
-    ``[W; W']`` in model order, e.g. :func:`panel_flutter_ros.model.bounds.state_bounds`; kind
-    ``range``), stamps older than the last accepted one. Names may come in any order (reordered
-    to the model's). A stamp equal to the last is accepted and flagged ``duplicate`` (the plant
-    re-sends a state in lock-step mode while it waits). If ``resync_after`` consecutive messages
-    are older than the last accepted stamp but monotonic among themselves, the source is taken to
-    have restarted its clock (a new plant or ``/clock`` jumped back) and the reader
-    resynchronizes (``error_kind='time_jump'`` is reported for that one accepted message, via
-    :attr:`notice`).
+    ``labels`` the expected names (any order accepted, reordered to ``labels``); ``fields`` the
+    array fields that must hold one finite value per name (the others are not read); ``bounds``
+    (optional) the largest physical ``|value|`` per entry of the fields' arrays concatenated in
+    field order, each in label order (e.g. :func:`panel_flutter_ros.model.bounds.state_bounds` for
+    ``[W; W']``). Rejections (:meth:`read` returns None with :attr:`error` and :attr:`error_kind`
+    set): wrong array lengths (``length``), unknown, missing or repeated names (``names``), NaN/inf
+    values (``nonfinite``), values beyond ``bounds`` (``range``: a sensor or transport fault, or a
+    forgery), stamps older than the last accepted one (``stamp``). A stamp equal to the last is
+    accepted and flagged ``duplicate`` (the plant re-sends a sample in lock-step mode while it
+    waits). If ``resync_after`` consecutive messages are older than the last accepted stamp but
+    monotonic among themselves, the source is taken to have restarted its clock (a new plant or
+    ``/clock`` jumped back) and the reader resynchronizes (reported for that one accepted message
+    via :attr:`notice`).
     """
 
-    def __init__(self, labels: Sequence[str], resync_after: int = 20, bounds: np.ndarray | None = None):
+    #: noun for the names in messages ("DOF", "channel")
+    what = "channel"
+
+    def __init__(self, labels: Sequence[str], fields: Sequence[str] = ("position",), resync_after: int = 20,
+                 bounds: np.ndarray | None = None):
         self.labels = list(labels)
-        self.bounds = None if bounds is None else np.asarray(bounds, dtype=float)
-        if self.bounds is not None and self.bounds.shape != (2 * len(self.labels),):
-            raise ValueError(f"bounds must have {2 * len(self.labels)} entries ([W; W']), got {self.bounds.shape}")
         self.n = len(self.labels)
+        self.fields = tuple(fields)
+        self.bounds = None if bounds is None else np.asarray(bounds, dtype=float)
+        if self.bounds is not None and self.bounds.shape != (len(self.fields) * self.n,):
+            raise ValueError(f"bounds must have {len(self.fields) * self.n} entries ({'; '.join(self.fields)}), "
+                             f"got {self.bounds.shape}")
         self._index = {name: i for i, name in enumerate(self.labels)}
         self.resync_after = resync_after
         self.last_ns: int | None = None
@@ -94,8 +104,8 @@ class StateReader:
         self.accepted = 0
         self.rejected = 0
         self.rejected_by_kind: dict[str, int] = {}
-        # the DOF order of the last message and its permutation: checked once per new order,
-        # not per sample (this runs at the state rate)
+        # the name order of the last message and its permutation: checked once per new order,
+        # not per sample (this runs at the sample rate)
         self._order: tuple[tuple[str, ...], np.ndarray | None] | None = None
 
     def reset(self) -> None:
@@ -107,14 +117,17 @@ class StateReader:
         self.rejected += 1
         self.rejected_by_kind[kind] = self.rejected_by_kind.get(kind, 0) + 1
 
-    def parse(self, msg: Any) -> StateSample | None:
-        """A validated sample of a ``sensor_msgs/JointState`` (any object with its fields), or None."""
+    def _length_error(self, msg: Any) -> str:
+        counts = ", ".join(f"{len(getattr(msg, f))} {f}s" for f in self.fields)
+        return f"wrong length: {len(msg.name)} names, {counts} (expected {self.n} each)"
+
+    def read(self, msg: Any) -> tuple[int, list[np.ndarray], bool] | None:
+        """``(stamp [ns], arrays in label order (one per field), duplicate)`` of a valid message, or None."""
         self.notice = ""
         n = self.n
         names = msg.name
-        if len(names) != n or len(msg.position) != n or len(msg.velocity) != n:
-            self._reject("length", f"wrong length: {len(names)} names, {len(msg.position)} positions, "
-                         f"{len(msg.velocity)} velocities (expected {n} each)")
+        if len(names) != n or any(len(getattr(msg, f)) != n for f in self.fields):
+            self._reject("length", self._length_error(msg))
             return None
         order = tuple(names)
         if self._order is None or self._order[0] != order:
@@ -124,21 +137,20 @@ class StateReader:
                 unknown = [name for name, i in zip(order, idx, strict=False) if i < 0]
                 if unknown or len(set(idx)) != n:
                     shown = ", ".join(map(repr, unknown[:4])) or "duplicates"
-                    self._reject("names", f"unknown or repeated DOF names ({shown}); expected the model's "
-                                 f"labels such as {self.labels[0]!r}")
+                    self._reject("names", f"unknown or repeated {self.what} names ({shown}); expected "
+                                 f"{self.labels[0]!r}, ... ({n} names)")
                     return None
                 perm = np.argsort(np.asarray(idx))
             self._order = (order, perm)
         perm = self._order[1]
-        W = finite_array(msg.position, n)
-        Wd = finite_array(msg.velocity, n)
-        if W is None or Wd is None:
-            self._reject("nonfinite", "NaN or inf in position/velocity")
+        arrays = [finite_array(getattr(msg, f), n) for f in self.fields]
+        if any(a is None for a in arrays):
+            self._reject("nonfinite", f"NaN or inf in {'/'.join(self.fields)}")
             return None
         if perm is not None:
-            W, Wd = W[perm], Wd[perm]
+            arrays = [a[perm] for a in arrays]
         if self.bounds is not None:
-            reason = self._beyond_bounds(W, Wd)
+            reason = self._beyond_bounds(arrays)
             if reason:
                 self._reject("range", reason)
                 return None
@@ -159,20 +171,50 @@ class StateReader:
         self.last_ns = t_ns
         self.accepted += 1
         self.error, self.error_kind = "", ""
-        return StateSample(t_ns, W, Wd, duplicate)
+        return t_ns, arrays, duplicate
 
-    def _beyond_bounds(self, W: np.ndarray, Wd: np.ndarray) -> str:
-        n, b = self.n, self.bounds
-        if np.all(np.abs(W) <= b[:n]) and np.all(np.abs(Wd) <= b[n:]):
+    def _entry(self, i: int) -> tuple[str, str]:
+        """Name and unit of entry ``i`` of the fields' arrays concatenated (range messages)."""
+        label, field_index = self.labels[i % self.n], i // self.n
+        return (label if field_index == 0 else f"{label}.{self.fields[field_index]}"), ""
+
+    def _beyond_bounds(self, arrays: list[np.ndarray]) -> str:
+        b = self.bounds
+        x = np.concatenate(arrays) if len(arrays) > 1 else arrays[0]
+        if np.all(np.abs(x) <= b):
             return ""
-        x = np.concatenate([W, Wd])
         with np.errstate(over="ignore"):
             i = int(np.argmax(np.abs(x) / b))
-        label = self.labels[i % n]
-        unit = dof_unit(label) if i < n else f"{dof_unit(label)}/s"
-        name = label if i < n else f"{label}_dot"
-        return (f"{name} = {x[i]:.4g} {unit} is beyond the physical bound {b[i]:.4g} {unit} (a sensor or transport "
-                "fault): state ignored")
+        name, unit = self._entry(i)
+        unit = f" {unit}" if unit else ""
+        return (f"{name} = {x[i]:.4g}{unit} is beyond the physical bound {b[i]:.4g}{unit} (a sensor or transport "
+                "fault): sample ignored")
+
+
+class StateReader(JointReader):
+    """Validates ``state`` JointState messages against the model's DOF labels (:class:`JointReader`
+    with ``position`` = W and ``velocity`` = W')."""
+
+    what = "DOF"
+
+    def __init__(self, labels: Sequence[str], resync_after: int = 20, bounds: np.ndarray | None = None):
+        super().__init__(labels, ("position", "velocity"), resync_after, bounds)
+
+    def _entry(self, i: int) -> tuple[str, str]:
+        label = self.labels[i % self.n]
+        return (label, dof_unit(label)) if i < self.n else (f"{label}_dot", f"{dof_unit(label)}/s")
+
+    def _length_error(self, msg: Any) -> str:
+        return (f"wrong length: {len(msg.name)} names, {len(msg.position)} positions, "
+                f"{len(msg.velocity)} velocities (expected {self.n} each)")
+
+    def parse(self, msg: Any) -> StateSample | None:
+        """A validated sample of a ``sensor_msgs/JointState`` (any object with its fields), or None."""
+        r = self.read(msg)
+        if r is None:
+            return None
+        t_ns, (W, Wd), duplicate = r
+        return StateSample(t_ns, W, Wd, duplicate)
 
 
 class LossCounter:
@@ -283,3 +325,15 @@ class LossCounter:
         if d["duplicates"] or d["restarts"]:
             text += f", {d['duplicates']} duplicates, {d['restarts']} restarts"
         return text
+
+
+@dataclass(frozen=True)
+class PlantSample:
+    """What a plant offers an in-process controller at one instant (``plant_controller``): the stamp [ns],
+    the state ``x = [W; W']``, the sensor channels [SI] when this stamp is a sensor sample (else None) and
+    the dynamic pressure q [Pa] in effect."""
+
+    t_ns: int
+    x: np.ndarray
+    sensors: np.ndarray | None = None
+    q_pa: float = float("nan")

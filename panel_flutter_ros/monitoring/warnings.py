@@ -64,6 +64,9 @@ class Thresholds:
     error_margin: float = 0.10
     margin_hysteresis: float = 0.02
     branch_tolerance: float = 0.005
+    warn_amplitude: float = 0.001
+    error_amplitude: float = 0.005
+    damping_sigmas: float = 1.0
 
     def __post_init__(self) -> None:
         reason = self.problem()
@@ -86,10 +89,15 @@ class Thresholds:
         if self.warn_damping > -1 and self.error_damping > self.warn_damping:
             return (f"error_damping ({self.error_damping:g}) must not exceed warn_damping "
                     f"({self.warn_damping:g}) unless warn_damping = -1 (off)")
+        if self.damping_sigmas < 0:
+            return f"damping_sigmas must be >= 0, got {self.damping_sigmas:g}"
         if self.damping_hysteresis < 0 or self.margin_hysteresis < 0 or self.branch_tolerance < 0:
             return "hysteresis values and branch_tolerance must be >= 0"
         if not 0 <= self.coalescence_separation < 1:
             return f"coalescence_separation must be in [0, 1), got {self.coalescence_separation:g}"
+        if not 0 < self.warn_amplitude <= self.error_amplitude:
+            return (f"amplitudes need 0 < warn_amplitude <= error_amplitude [m], got warn_amplitude="
+                    f"{self.warn_amplitude:g}, error_amplitude={self.error_amplitude:g}")
         if not 0 <= self.error_margin <= self.warn_margin < 1:
             return (f"margins need 0 <= error_margin <= warn_margin < 1 (fractions of the boundary), "
                     f"got error_margin={self.error_margin:g}, warn_margin={self.warn_margin:g}")
@@ -135,12 +143,23 @@ class WarningLogic:
     :meth:`update` returns a :class:`LevelChange` when the level changes (else None);
     :attr:`level`, :attr:`reason` hold the current state. ``use_margin``: apply the margin
     criteria (the model estimator, whose boundary is a prediction, not an extrapolation).
+    ``persistence``: updates in a row that must indicate a higher level before it is raised (the
+    identified modes of single windows scatter; a level is lowered with hysteresis only). The
+    measured-response criteria (amplitude, frozen state) raise at once: they are measurements.
     """
 
-    def __init__(self, estimator: str, thresholds: Thresholds | None = None, use_margin: bool = False):
+    def __init__(self, estimator: str, thresholds: Thresholds | None = None, use_margin: bool = False,
+                 persistence: int = 1):
         self.estimator = estimator
         self.thresholds = thresholds or Thresholds()
         self.use_margin = use_margin
+        if persistence < 1:
+            raise ValueError(f"persistence must be >= 1 update, got {persistence}")
+        self.persistence = int(persistence)
+        self._raise_count = 0
+        #: apply the angle criteria (the data estimator's two-lowest-mode angle says nothing about a closed
+        #: loop, whose critical mode crosses alone: there its damping and the measured amplitude decide)
+        self.use_angle = True
         self.level = Level.OK
         self.reason = "no estimate yet"
         self.last: ModalEstimate | None = None
@@ -152,12 +171,18 @@ class WarningLogic:
         """Back to OK (e.g. the state stream restarted); returns the change if there was one."""
         old = self.level
         self.level, self._min_angle, self._lam_at_min = Level.OK, math.inf, math.nan
+        self._raise_count = 0
         self.reason = "reset"
         if old != Level.OK and self.last is not None:
             self.changes += 1
             return LevelChange(self.last.stamp, self.estimator, old, Level.OK, "reset: the estimator restarted",
                                self.last)
         return None
+
+    def new_episode(self) -> None:
+        """The analysed system changed (e.g. the loop was closed or opened): the angle history of the
+        current episode (branch hold) no longer applies; the level is re-judged at the next update."""
+        self._min_angle, self._lam_at_min = math.inf, math.nan
 
     def _criteria(self, est: ModalEstimate) -> dict[Level, list[str]]:
         """Reasons holding each level (given the previous level: hysteresis and branch hold)."""
@@ -167,6 +192,8 @@ class WarningLogic:
         past_min = (prev >= Level.WARN and math.isfinite(est.lam) and math.isfinite(self._lam_at_min)
                     and est.lam > self._lam_at_min + th.branch_tolerance * max(1.0, abs(self._lam_at_min)))
         for lvl, thr in ((Level.WARN, th.warn_angle), (Level.ERROR, th.error_angle)):
+            if not self.use_angle:
+                break
             if a < thr:
                 out[lvl].append(f"angle {a:.1f} deg below the {lvl.name} threshold {thr:g} deg")
             elif prev >= lvl and a < thr + th.angle_hysteresis:
@@ -177,14 +204,26 @@ class WarningLogic:
                                 f"the angle minimum {self._min_angle:.1f} deg at lambda {self._lam_at_min:.1f} "
                                 "(post-coalescence branch, not a recovery)")
         z = est.min_damping
+        sigma = est.damping_sigma if math.isfinite(est.damping_sigma) else 0.0
+        z_conf = z + th.damping_sigmas * sigma  # below a threshold only when confidently so
         for lvl, thr in ((Level.WARN, th.warn_damping), (Level.ERROR, th.error_damping)):
             if thr <= -1:
                 continue
-            if z < thr:
-                out[lvl].append(f"damping ratio {z:.4f} below the {lvl.name} threshold {thr:g}"
+            if z_conf < thr:
+                out[lvl].append(f"damping ratio {z:.4f}" + (f" +- {sigma:.4f}" if sigma else "")
+                                + f" below the {lvl.name} threshold {thr:g}"
                                 + (" (a mode is growing: flutter)" if z < 0 else ""))
             elif prev >= lvl and z < thr + th.damping_hysteresis:
                 out[lvl].append(f"damping ratio {z:.4f} not yet back above {thr + th.damping_hysteresis:g}")
+        amp = est.amplitude_m
+        if math.isfinite(amp):
+            for lvl, thr in ((Level.WARN, th.warn_amplitude), (Level.ERROR, th.error_amplitude)):
+                if amp > thr:
+                    out[lvl].append(f"measured deflection max |w| = {1e3 * amp:.3g} mm above the {lvl.name} "
+                                    f"threshold {1e3 * thr:g} mm (the response is growing)")
+        if est.frozen:
+            out[Level.ERROR].append("the measured state is frozen (identical samples: the plant holds after a "
+                                    "divergence)")
         sep = est.frequency_separation
         if th.coalescence_separation > 0:
             if sep < th.coalescence_separation:
@@ -214,6 +253,14 @@ class WarningLogic:
             new, reasons = Level.WARN, crit[Level.WARN]
         else:
             new, reasons = Level.OK, []
+        measured = est.frozen or (math.isfinite(est.amplitude_m) and est.amplitude_m > self.thresholds.warn_amplitude)
+        if new > self.level and not measured and self.persistence > 1:
+            self._raise_count += 1
+            if self._raise_count < self.persistence:  # not yet persistent: keep the level
+                new, reasons = self.level, [f"{r} (for {self._raise_count} of {self.persistence} updates)"
+                                            for r in reasons] if self.level > Level.OK else []
+        else:
+            self._raise_count = 0
         # track the angle minimum of the current episode (for the branch hold)
         if new >= Level.WARN:
             if est.angle_deg < self._min_angle:

@@ -20,9 +20,11 @@ alone accepts any publisher (no check).
 
 Executors: rclpy's EventsExecutor (9.x) cannot call a two-argument callback (``SystemError: null
 argument to internal routine``), so a checked subscription needs a Python executor (single or
-multi-threaded, the nodes' default). :func:`subscribe_checked` registers a one-argument callback
-when the gate accepts any publisher — what an in-process run on the EventsExecutor (the demo,
-whose nodes trust each other) must configure.
+multi-threaded). :func:`subscribe_checked` registers a one-argument callback when the gate accepts
+any publisher — what an in-process run on the EventsExecutor (the demo, whose nodes trust each
+other) must configure; :func:`~panel_flutter_ros.ros.runtime.run_node` runs a node whose inputs are
+checked on the SingleThreadedExecutor even where the EventsExecutor is its default (monitor,
+plant_controller with an output-feedback controller), see :func:`needs_message_info`.
 """
 
 from __future__ import annotations
@@ -40,8 +42,8 @@ from rclpy.service_introspection import ServiceIntrospectionState
 
 from ..settings import Setting
 
-__all__ = ["IN_PROCESS_TRUST", "CallerLog", "SourceGate", "audit_parameter_services", "node_fqn", "source_setting",
-           "subscribe_checked"]
+__all__ = ["IN_PROCESS_TRUST", "CallerLog", "SourceGate", "audit_parameter_services", "needs_message_info", "node_fqn",
+           "source_setting", "subscribe_checked"]
 
 UNKNOWN = "<unknown publisher>"
 #: parameter overrides that switch the publisher checks off, per node: for suites whose nodes share one
@@ -322,7 +324,15 @@ def subscribe_checked(node: Node, msg_type: Any, topic: str, callback: Callable[
                       gate: SourceGate) -> Any:
     """``create_subscription`` whose ``callback(msg, info)`` runs only for messages ``gate`` accepts, in
     their order (see :class:`SourceGate`); with ``info`` None and no check when the gate accepts any
-    publisher (EventsExecutor-compatible)."""
+    publisher (EventsExecutor-compatible). A checked subscription is marked (:func:`needs_message_info`)."""
     if gate.any:
         return node.create_subscription(msg_type, topic, lambda msg: callback(msg, None), qos)
-    return node.create_subscription(msg_type, topic, lambda msg, info: gate.submit(msg, info, callback), qos)
+    sub = node.create_subscription(msg_type, topic, lambda msg, info: gate.submit(msg, info, callback), qos)
+    sub._panel_flutter_checked = True  # type: ignore[attr-defined]
+    return sub
+
+
+def needs_message_info(node: Node) -> bool:
+    """The node has a live checked subscription: it needs an executor that passes ``MessageInfo`` (not rclpy's
+    EventsExecutor)."""
+    return any(getattr(s, "_panel_flutter_checked", False) for s in node.subscriptions)

@@ -14,7 +14,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from ..interfaces.levels import Level
-from ..interfaces.topics import DIAGNOSTICS
+from ..interfaces.topics import DIAGNOSTICS, status_name
 from .messages import ns_to_stamp
 from .qos import DIAG_QOS
 
@@ -29,6 +29,8 @@ def level_byte(level: int | bytes | Level) -> bytes:
 class Diagnostics:
     """One node's status on ``/diagnostics`` (absolute), periodically and on events.
 
+    ``name`` defaults to ``panel_flutter_ros: <node>`` (:func:`~panel_flutter_ros.interfaces.topics.status_name`).
+
     The published level is the maximum of the base level (:meth:`set_status`) and of the
     events (:meth:`event`) of the last ``hold`` seconds; event counts and the last reason of
     each kind appear as key/values. Publication: every ``period`` s of wall time (steady
@@ -39,7 +41,7 @@ class Diagnostics:
     def __init__(self, node: Node, name: str | None = None, hardware_id: str = "", period: float = 1.0,
                  hold: float = 2.0, min_interval: float = 0.1, stamp: Callable[[], int] | None = None):
         self.node = node
-        self.name = name or node.get_fully_qualified_name()
+        self.name = name or status_name(node.get_fully_qualified_name())
         self.hardware_id = hardware_id
         self.hold = hold
         self.min_interval = min_interval
@@ -68,7 +70,7 @@ class Diagnostics:
     def update(self, **values: Any) -> None:
         with self._lock:
             for k, v in values.items():
-                self._values[k] = format_value(v)
+                self._values[k] = format_value(v, k)
 
     def event(self, kind: str, reason: str, level: int = Level.WARN) -> None:
         """Count an event (e.g. a rejected message) and raise the level for ``hold`` seconds."""
@@ -138,15 +140,16 @@ class Diagnostics:
         self._timer.cancel()
 
 
-def format_value(v: Any) -> str:
-    """Key/value text: numbers with 6 significant digits, never ``nan`` — ``n/a`` for an unknown value,
+def format_value(v: Any, key: str = "") -> str:
+    """Key/value text: numbers with 6 significant digits (stamps, keys ending ``stamp_s``, to the
+    nanosecond: ROS-time stamps are ~1.8e9 s), never ``nan`` — ``n/a`` for an unknown value,
     ``inf``/``-inf`` for an unbounded one; arrays element-wise."""
     if isinstance(v, (float, np.floating)):
         if math.isnan(v):
             return "n/a"
         if math.isinf(v):
             return "inf" if v > 0 else "-inf"
-        return f"{float(v):.6g}"
+        return f"{float(v):.9f}" if key.endswith("stamp_s") else f"{float(v):.6g}"
     if isinstance(v, np.ndarray):
-        return "[" + ", ".join(format_value(x) for x in v.ravel()) + "]"
+        return "[" + ", ".join(format_value(x, key) for x in v.ravel()) + "]"
     return str(v)

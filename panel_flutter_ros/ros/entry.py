@@ -25,8 +25,12 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["controller", "ignore_further_signals", "install_shutdown_signals", "monitor", "plant", "recorder",
-           "shutdown_requested"]
+__all__ = ["NODE_MODULES", "controller", "foxglove_bridge", "ignore_further_signals", "install_shutdown_signals",
+           "monitor", "plant", "plant_controller", "recorder", "shutdown_requested"]
+
+#: console script -> the module whose ``main`` runs it
+NODE_MODULES = {name: f"panel_flutter_ros.ros.{name}"
+                for name in ("plant", "monitor", "controller", "plant_controller", "recorder", "foxglove_bridge")}
 
 _received: list[int] = []  # signals received
 _state = {"installed": False, "armed": False, "raised": False}
@@ -89,28 +93,38 @@ def _run(module: str, argv: list[str] | None = None) -> int:
 
 def plant(argv: list[str] | None = None) -> int:
     """``plant`` console script."""
-    return _run("panel_flutter_ros.ros.plant", argv)
+    return _run(NODE_MODULES["plant"], argv)
 
 
 def monitor(argv: list[str] | None = None) -> int:
     """``monitor`` console script."""
-    return _run("panel_flutter_ros.ros.monitor", argv)
+    return _run(NODE_MODULES["monitor"], argv)
 
 
 def controller(argv: list[str] | None = None) -> int:
     """``controller`` console script."""
-    return _run("panel_flutter_ros.ros.controller", argv)
+    return _run(NODE_MODULES["controller"], argv)
+
+
+def plant_controller(argv: list[str] | None = None) -> int:
+    """``plant_controller`` console script (plant and controller in one process)."""
+    return _run(NODE_MODULES["plant_controller"], argv)
 
 
 def recorder(argv: list[str] | None = None) -> int:
     """``recorder`` console script."""
-    return _run("panel_flutter_ros.ros.recorder", argv)
+    return _run(NODE_MODULES["recorder"], argv)
+
+
+def foxglove_bridge(argv: list[str] | None = None) -> int:
+    """``foxglove_bridge`` console script."""
+    return _run(NODE_MODULES["foxglove_bridge"], argv)
 
 
 if __name__ == "__main__":  # python -m panel_flutter_ros.ros.entry NODE [ROS args]
     name = sys.argv[1] if len(sys.argv) > 1 else ""
-    if name not in ("plant", "monitor", "controller", "recorder"):
-        print("usage: python -m panel_flutter_ros.ros.entry {plant,monitor,controller,recorder} [--ros-args ...]",
+    if name not in NODE_MODULES:
+        print(f"usage: python -m panel_flutter_ros.ros.entry {{{','.join(NODE_MODULES)}}} [--ros-args ...]",
               file=sys.stderr)
         raise SystemExit(2)
-    raise SystemExit(_run(f"panel_flutter_ros.ros.{name}", [name, *sys.argv[2:]]))
+    raise SystemExit(_run(NODE_MODULES[name], [name, *sys.argv[2:]]))

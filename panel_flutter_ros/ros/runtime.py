@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -15,14 +16,46 @@ from rclpy.node import Node
 from ..analysis.search import SearchError
 from ..config import ConfigError
 from ..settings import SettingsError
+from .authority import needs_message_info
 from .entry import ignore_further_signals, install_shutdown_signals, shutdown_requested
 from .params import ParameterError
 
-__all__ = ["BackgroundWorker", "StartupError", "log_startup", "make_executor", "run_node"]
+__all__ = ["BackgroundWorker", "StartupError", "log_startup", "log_startup_error", "make_executor", "run_node",
+           "spin"]
 
 #: errors that mean "this configuration cannot run" (one line on /rosout and stderr, exit code 2): bad
 #: settings or panel files, and panels no boundary search can handle (e.g. unrestrained)
 StartupError = (ConfigError, ParameterError, SettingsError, SearchError)
+#: [s] a node that failed to start keeps its /rosout writer this long at most, so that a /rosout
+#: reader (rqt_console, ``ros2 topic echo /rosout``) matches it and gets the FATAL message
+ROSOUT_LINGER_S = 3.0
+_LOGGED = "_panel_flutter_logged"
+_linger = {"s": 0.0}  # run_node (a node's own process) sets it; nodes built in-process do not wait
+
+
+def log_startup_error(node: Node, exc: BaseException) -> None:
+    """Log why ``node`` cannot start (FATAL, so it reaches ``/rosout`` and stderr) before it is destroyed.
+
+    ``/rosout`` is transient-local: a reader that matches the node's writer while it still exists
+    receives the message. A new participant is discovered within a fraction of a second on
+    loopback, so this waits until the graph shows a ``/rosout`` reader that is not this node's own
+    (then a little longer for the delivery), or :data:`ROSOUT_LINGER_S` without one — only in a
+    node's own process (:func:`run_node`), not when a program builds nodes in-process.
+    """
+    node.get_logger().fatal(f"cannot start: {exc}")
+    try:
+        setattr(exc, _LOGGED, True)
+    except AttributeError:  # pragma: no cover - exceptions without a __dict__
+        pass
+    deadline = time.monotonic() + _linger["s"]
+    try:
+        while time.monotonic() < deadline and node.context.ok():
+            if node.count_subscribers("/rosout") > 0:
+                time.sleep(0.5)
+                return
+            time.sleep(0.05)
+    except Exception:  # context shut down (Ctrl-C during start-up): nothing to wait for
+        return
 
 
 def log_startup(node: Node, panel: Any) -> None:
@@ -102,22 +135,53 @@ class BackgroundWorker:
 
 
 
-def run_node(node_cls: Callable[[], Node], args: Sequence[str] | None = None, *, description: str = "",
-             executor: str = "single") -> int:
-    """Console-script entry point of a node: ``--help``, then spin until SIGINT/SIGTERM; the exit code.
+def spin(ex: Any) -> None:
+    """Spin until the context shuts down (SIGINT/SIGTERM, ``rclpy.shutdown``).
+
+    rclpy's EventsExecutor does not return from ``spin()`` when the signal handler shuts the
+    context down (the process kept running after SIGINT, ``ros2 launch`` could not stop it), so
+    it is spun in short ``spin_once`` slices that re-check the context.
+    """
+    if type(ex).__name__ != "EventsExecutor":
+        ex.spin()
+        return
+    context = ex.context
+    while context.ok():
+        ex.spin_once(timeout_sec=0.1)
+    raise ExternalShutdownException()
+
+
+def _executor_for(kind: str, nodes: Sequence[Node], name: str) -> str:
+    """``kind``, except ``events`` for nodes with publisher-checked inputs: rclpy's EventsExecutor cannot pass
+    the ``MessageInfo`` a check needs (:func:`~panel_flutter_ros.ros.authority.needs_message_info`), so they
+    run on the SingleThreadedExecutor (set the node's ``*_source`` parameters to ``'*'`` for the
+    EventsExecutor, without the checks)."""
+    if kind == "events" and any(needs_message_info(n) for n in nodes):
+        nodes[0].get_logger().info(f"{name}: inputs checked by publisher: SingleThreadedExecutor (the "
+                                   "EventsExecutor cannot pass message info)")
+        return "single"
+    return kind
+
+
+def run_node(node_cls: Callable[[], Node | Sequence[Node]] | Sequence[Callable[[], Node]],
+             args: Sequence[str] | None = None, *, description: str = "", executor: str = "single") -> int:
+    """Console-script entry point of a node (or of several nodes sharing one process and executor: a
+    list of node classes, or one factory returning a list of nodes): ``--help``, then spin until
+    SIGINT/SIGTERM; the exit code.
 
     The ros2/demos pattern: ``rclpy.init`` installs the signal handlers that shut the context
     down, chained to :func:`~panel_flutter_ros.ros.entry.install_shutdown_signals` (the first
     SIGINT/SIGTERM raises KeyboardInterrupt, later ones are ignored), so Ctrl-C or SIGTERM — also
     during start-up: model building, design — ends spin or construction with KeyboardInterrupt /
-    ExternalShutdownException: the normal way out, exit code 0, no traceback.
-    An invalid configuration (:data:`StartupError`) is logged by the node's logger (so it reaches
-    ``/rosout``) and exits with code 2.
+    ExternalShutdownException: the normal way out, exit code 0, no traceback. An invalid
+    configuration (:data:`StartupError`) is logged FATAL by the node's logger
+    (:func:`log_startup_error`: it reaches ``/rosout`` and stderr) and exits with code 2.
     """
+    classes = list(node_cls) if isinstance(node_cls, Sequence) else [node_cls]
+    name = "+".join(getattr(c, "__name__", "node") for c in classes)
     argv = list(sys.argv if args is None else args)
     user = rclpy.utilities.remove_ros_args(argv)[1:]
     if any(a in ("-h", "--help") for a in user):
-        name = getattr(node_cls, "__name__", "node")
         parser = argparse.ArgumentParser(
             prog=argv[0].rsplit("/", 1)[-1] if argv else name, description=description,
             formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -130,27 +194,39 @@ def run_node(node_cls: Callable[[], Node], args: Sequence[str] | None = None, *,
               file=sys.stderr)
         return 2
     install_shutdown_signals()  # before rclpy.init: its handlers chain to these (start-up is interruptible)
+    _linger["s"] = ROSOUT_LINGER_S
     try:
         with rclpy.init(args=argv):
-            node = node_cls()
-            ex = make_executor(executor)
-            ex.add_node(node)
+            nodes: list[Node] = []
+            ex = None
             try:
-                ex.spin()
-            finally:
-                ex.remove_node(node)
-                node.destroy_node()
-    except (KeyboardInterrupt, ExternalShutdownException):
+                try:
+                    for cls in classes:
+                        made = cls()
+                        nodes.extend([made] if isinstance(made, Node) else made)
+                    ex = make_executor(_executor_for(executor, nodes, name))
+                    for node in nodes:
+                        ex.add_node(node)
+                    spin(ex)
+                finally:
+                    for node in reversed(nodes):
+                        if ex is not None:
+                            ex.remove_node(node)
+                        node.destroy_node()
+            except (KeyboardInterrupt, ExternalShutdownException):
+                return 0
+            except StartupError as exc:
+                if shutdown_requested():
+                    return 0  # a signal shut the context down under the start-up (e.g. declaring parameters)
+                if not getattr(exc, _LOGGED, False):  # raised before the node could log it
+                    print(f"[{name}] error: {exc}", file=sys.stderr)
+                return 2
+            except Exception:
+                if rclpy.ok():  # checked before the with-block shuts the context down
+                    raise
+                return 0  # the context was shut down under a callback (signal during take/publish)
+    except KeyboardInterrupt:  # during the shutdown itself
         return 0
-    except StartupError as exc:
-        if shutdown_requested():
-            return 0  # a signal shut the context down under the start-up (e.g. declaring parameters)
-        print(f"[{getattr(node_cls, '__name__', 'node')}] error: {exc}", file=sys.stderr)
-        return 2
-    except Exception:
-        if rclpy.ok():
-            raise
-        return 0  # the context was shut down under a callback (signal during take/publish)
     finally:
         ignore_further_signals()
     return 0

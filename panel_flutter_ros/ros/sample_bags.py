@@ -20,6 +20,11 @@ Runs (``--runs``):
   480 -> 583.5 at 150 /s (0.7 s): through the open-loop boundary without flutter; the monitor
   follows the closed-loop design (boundary ~1160) and warns when the closed-loop angle drops
   below 30 deg.
+* ``sensors`` — what a wind-tunnel test article records: the plant's 9 accelerometers (``acc9``,
+  5 % noise) and no state. The monitor gets no state either (its ``state`` is remapped away): its
+  output-only ``sensors`` estimator (0.5 s window) makes the warnings (``warning_source: sensors``),
+  the model estimator runs on the sensors' clock. Lambda 430 -> 560 at 130 /s (1.0 s) through the
+  boundary (t = 0.89 s). The bag holds no ``state`` (9 channels instead of 128 per sample): 0.3 MB.
 
 State rate 2 kHz (the suite default) with 64 DOFs makes ~1 kB per state in the bag; the runs are
 short so that both fit in the 5 MB budget for samples in git. The monitor uses a 0.5 s data
@@ -60,6 +65,8 @@ class SuiteRun:
     plant: dict[str, Any]
     monitor: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, Any] | None = None  # None: no controller (open loop)
+    topics: list[str] | None = None  # what the recorder records (None: every suite topic)
+    monitor_state: bool = True  # False: the monitor gets no state (sensors only, a test article)
 
 
 MONITOR = {"data.window": 0.5}
@@ -72,11 +79,20 @@ RUNS: dict[str, SuiteRun] = {
     "closed_loop": SuiteRun(
         "closed_loop", 0.7,
         plant={"lambda": 480.0, "lambda_rate": 150.0, "lambda_max": 600.0, "real_time_factor": 0.1,
-               "lock_step": True, "turbulence_seed": 2},
+               "lock_step": True, "turbulence_seed": 2, "delay_samples": 0},
         monitor=MONITOR,
-        # the design of config/params/suite.yaml, pinned (node defaults may be retuned)
+        # a lock-step design (no loop delay), pinned (node defaults may be retuned)
         controller={"enabled": True, "q": 1.0e6, "r": 1.0, "lambda_design": 410.0, "modes": 4,
-                    "weighting": "identity", "actuators": "all"}),
+                    "weighting": "identity", "actuators": "all", "sample_time": 5e-4, "delay_samples": 0,
+                    "controller_period_samples": 1}),
+    "sensors": SuiteRun(
+        "sensors", 1.0,
+        plant={"lambda": 430.0, "lambda_rate": 130.0, "lambda_max": 560.0, "real_time_factor": 0.1,
+               "turbulence_seed": 3, "sensors.layout": "acc9", "sensors.noise": 0.05, "sensors.seed": 3},
+        monitor={"sensors.window": 0.5, "warning_source": "sensors", "angle_source": "sensors"},
+        topics=["sensors", "sensors/layout", "dynamic_pressure", "lambda", "monitor/angle", "monitor/angle_model",
+                "monitor/angle_sensors", "monitor/warning", "/diagnostics", "/clock"],
+        monitor_state=False),
 }
 
 
@@ -164,6 +180,8 @@ def run_suite(run: SuiteRun, out_dir: str | Path, *, namespace: str = "/panel", 
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from std_msgs.msg import String
 
+    from ..interfaces import topics
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     bag = out_dir / run.name
@@ -180,7 +198,7 @@ def run_suite(run: SuiteRun, out_dir: str | Path, *, namespace: str = "/panel", 
     rclpy.init(context=ctx)
     node = rclpy.create_node(f"sample_bags_{os.getpid()}", context=ctx)
     seen: dict[str, Any] = {"monitor_stamp": -1.0, "controller_note": "", "design": None}
-    monitor_name = f"{namespace}/monitor"
+    monitor_name = topics.status_name(f"{namespace}/monitor")
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -202,15 +220,20 @@ def run_suite(run: SuiteRun, out_dir: str | Path, *, namespace: str = "/panel", 
     spin.start()
     procs: list[_Proc] = []
     try:
-        procs.append(_Proc("monitor", [python, "-m", "panel_flutter_ros.ros.monitor",
-                                       *_ros_args(namespace, run.monitor)], logs))
+        # the plant runs slower than real time, so its stamps are sim time: the others follow its clock
+        followers = {"use_sim_time": True}
+        monitor_args = _ros_args(namespace, {**run.monitor, **followers})
+        if not run.monitor_state:  # a monitor on the sensors alone: its state subscription goes nowhere
+            monitor_args += ["-r", "state:=_no_state"]
+        procs.append(_Proc("monitor", [python, "-m", "panel_flutter_ros.ros.monitor", *monitor_args], logs))
         subscribers = 2  # monitor and recorder
         if run.controller is not None:
             procs.append(_Proc("controller", [python, "-m", "panel_flutter_ros.ros.controller",
-                                              *_ros_args(namespace, run.controller)], logs))
+                                              *_ros_args(namespace, {**run.controller, **followers})], logs))
             subscribers = 3
+        counted = "state" if run.monitor_state else "sensors"
         plant = _Proc("plant", [python, "-m", "panel_flutter_ros.ros.sample_bags", "_plant",
-                                "--subscribers", str(subscribers),
+                                "--subscribers", str(subscribers), "--topic", counted,
                                 *_ros_args(namespace, {**run.plant, "stop_time": float(run.duration)})], logs,
                       stdin=True)
         procs.append(plant)
@@ -218,16 +241,17 @@ def run_suite(run: SuiteRun, out_dir: str | Path, *, namespace: str = "/panel", 
             deadline = time.monotonic() + 180
             while True:
                 note = seen["controller_note"]
-                if note.startswith("closed loop"):
+                if note.startswith("closed loop") or "until verified" in note:  # the design is analysed
                     break
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"the monitor did not switch to the closed loop (monitor: {note!r})")
                 time.sleep(0.1)
-            say(f"monitor on the closed loop: {seen['controller_note']}")
+            say(f"monitor has the controller's design: {seen['controller_note']}")
         # The recorder starts last, so the bag has no long idle start; latched topics
         # (monitor/warning, controller/design) still reach it.
         rec = _Proc("recorder", [python, "-m", "panel_flutter_ros.cli.main", "record", "--namespace", namespace,
-                                 "--out", str(out_dir), "--name", run.name], logs)
+                                 "--out", str(out_dir), "--name", run.name,
+                                 *(["--topics", *run.topics] if run.topics else [])], logs)
         procs.insert(0, rec)
         _expect(plant, "ready", 120)
         say(f"{subscribers} state subscribers matched")
@@ -235,12 +259,18 @@ def run_suite(run: SuiteRun, out_dir: str | Path, *, namespace: str = "/panel", 
         # latched controller design is in the bag, so the bag shows what the monitor knew before
         # the first state (the monitor publishes its warning only from its first estimate on).
         latched: list[str] = []
-        if run.controller is not None:  # and the controller's zero commands while it waits
-            latched += [f"{namespace}/controller/design", f"{namespace}/piezo_command"]
+        if run.controller is not None:  # (the controller sends commands only as answers to states)
+            latched.append(f"{namespace}/controller/design")
         deadline = time.monotonic() + 60
         while not all(t in _bag_topics(bag) for t in latched):
             if time.monotonic() > deadline or rec.p.poll() is not None:
                 raise RuntimeError(f"the recorder did not receive {latched} (see {rec.log.name})")
+            time.sleep(0.1)
+        warning = f"{namespace}/monitor/warning"
+        deadline = time.monotonic() + 60
+        while node.count_subscribers(warning) < 1 or node.count_publishers(warning) < 1:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the recorder and the monitor's warning publisher did not meet")
             time.sleep(0.1)
         time.sleep(1.0)  # let the other endpoints (monitor outputs -> recorder) match too
         plant.p.stdin.write("go\n")
@@ -269,7 +299,7 @@ def run_suite(run: SuiteRun, out_dir: str | Path, *, namespace: str = "/panel", 
 def _plant_main(argv: list[str]) -> int:
     """The suite's plant node held at t = 0 until told to go; it stops at its ``stop_time``.
 
-    Protocol on stdout: ``ready`` once ``--subscribers`` subscriptions of ``state`` matched;
+    Protocol on stdout: ``ready`` once ``--subscribers`` subscriptions of ``--topic`` (``state``) matched;
     after a line on stdin it runs; ``done <states published> <t_ns>`` when it reached ``stop_time``.
     """
     import rclpy
@@ -280,6 +310,7 @@ def _plant_main(argv: list[str]) -> int:
 
     parser = argparse.ArgumentParser(prog="sample_bags _plant")
     parser.add_argument("--subscribers", type=int, default=1)
+    parser.add_argument("--topic", default="state", help="the topic whose subscribers are counted")
     args = parser.parse_args(remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
     stop = threading.Event()
@@ -291,7 +322,7 @@ def _plant_main(argv: list[str]) -> int:
     th = threading.Thread(target=ex.spin, daemon=True)
     th.start()
     try:
-        topic = f"{node.get_namespace().rstrip('/')}/state"
+        topic = f"{node.get_namespace().rstrip('/')}/{args.topic}"
         while node.count_subscribers(topic) < args.subscribers and not stop.is_set():
             time.sleep(0.01)
         print("ready", flush=True)

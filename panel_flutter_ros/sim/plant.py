@@ -14,17 +14,16 @@ During a ramp (``lambda_rate != 0``) the dynamics use lambda quantized on the gr
 ``anchor + k lambda_tolerance`` (model error <= tolerance / 2; the next grid point is prepared in
 a worker thread); otherwise the exact value. Lambda is held over each publish period.
 
-**Command timing** (:class:`CommandSchedule`): every command carries its receive time (sim
-time, the plant's own clock) and optionally the stamp ``t_k`` of the state it answers. It is
-applied from ``max(t_k + command_delay_periods * T, receive time)`` (T the state period),
-rounded up to the next internal step, and held until a newer one takes over. So with
-``command_delay_periods = d`` a controller's answer to the state at ``t_k`` acts over
-``[t_k + d T, ...)`` — the delayed sampled loop a delay-aware design assumes; a late answer acts
-when it arrives (counted as late). ``d = 0`` applies each answer as soon as it arrives, and in
-lock-step over exactly ``[t_k, t_k + T)`` (zero-order hold, no delay). A command's age is measured
-from its receive time — never from a stamp the sender chose — and an echoed stamp of a state
-this plant did not publish (e.g. from the future) is rejected. Older than ``command_timeout``
-(sim seconds): 0 V instead (fail-safe).
+**Command timing** (:class:`CommandSchedule`; the rule is
+:class:`panel_flutter_ros.control.delayed.CommandSchedule`, the loop the controller's design assumes).
+The controller acts on every ``controller_period_samples`` (N) state, the ones stamped at multiples
+of ``Tc = N T`` (T the state period), and its command answering the state stamped ``t_k`` acts over
+the slot ``[t_k + d Tc, t_k + (d+1) Tc)`` (``d = delay_samples``), held until the next slot.
+Commands change only at slot starts: there the newest arrived command whose slot has begun takes
+over; a late one misses its slot (the previous is held; counted). A command's age is measured from
+its receive time — never from a stamp the sender chose — and an echoed stamp of a state this plant
+did not publish (e.g. from the future) is rejected; older than ``command_timeout`` (sim seconds):
+0 V instead (fail-safe).
 
 **Lock-step** (``lock_step``): after publishing the state stamped ``t_k`` the node waits for the
 command echoing ``t_k`` (:meth:`CommandSchedule.wait_for_answer`) before the next period, so a
@@ -54,9 +53,13 @@ from ..analysis.flutter import default_lambda_max
 from ..analysis.statespace import discretize, state_matrices
 from ..config import ConfigError
 from ..control import ActuatorLayout, Impulse, actuator_layout, parse_layout
+from ..control.delayed import CommandSchedule as SlotSchedule
+from ..control.delayed import LoopTiming
+from ..interfaces.command import CommandError
 from ..model.factory import with_flight
 from ..model.panel import PanelModel
 from ..settings import Setting
+from .sensors import SensorChain, check_sensor_settings, sensor_chain, sensor_settings
 from .turbulence import Turbulence, disturbance_matrix
 
 __all__ = ["CommandSchedule", "PlantSimulator", "Structure", "period_matrix", "plant_matrices", "plant_settings",
@@ -74,8 +77,8 @@ def plant_settings(model: PanelModel) -> dict[str, Setting]:
     Read-only (fixed at start, a peer cannot change them at run time): the protections
     (``command_timeout``, ``divergence_limit``, ``lambda_max``), the hardware (``actuators``) and
     what the controller's design assumes about the loop (``dt``, ``publish_rate``,
-    ``command_delay_periods``). The flight condition (``lambda``, ``lambda_rate``, ``mach``) stays
-    settable: it is the experiment, bounded by ``lambda_max``.
+    ``controller_period_samples``, ``delay_samples``). The flight condition (``lambda``,
+    ``lambda_rate``, ``mach``) stays settable: it is the experiment, bounded by ``lambda_max``.
     """
     cfg = model.config
     acts = cfg.piezo.actuators
@@ -100,7 +103,10 @@ def plant_settings(model: PanelModel) -> dict[str, Setting]:
                                 "start", "Hz", lo=0.0, lo_open=True, read_only=True),
         "pressure_rate": Setting(100.0, "dynamic_pressure publication rate (simulation time)", "Hz", lo=0.0,
                                  lo_open=True),
-        "publish_clock": Setting(True, "publish /clock with the simulation time"),
+        "applied_rate": Setting(200.0, "applied_command publication rate (simulation time; what the plant applied, "
+                                "the monitor's evidence that a loop is closed); 0: off", "Hz", lo=0.0),
+        "publish_clock": Setting(True, "publish /clock with the simulation time while the stamps are simulation "
+                                 "time (the plant node's time_base)"),
         "clock_rate": Setting(100.0, "/clock publication rate (simulation time)", "Hz", lo=0.0, lo_open=True),
         "real_time_factor": Setting(1.0, "simulation speed relative to the wall clock; 0: as fast as possible",
                                     "-", lo=0.0, hi=1000.0),
@@ -116,9 +122,12 @@ def plant_settings(model: PanelModel) -> dict[str, Setting]:
         "lock_step": Setting(False, "wait for the controller's answer to every state (deterministic closed loop)"),
         "lock_step_timeout": Setting(0.5, "lock-step: re-publish the state if no answer within this wall time",
                                      "s", lo=0.0, lo_open=True),
-        "command_delay_periods": Setting(0, "a command answering the state at t_k acts from t_k + this many state "
-                                         "periods (the controller design's loop delay); 0: on arrival; set at start",
-                                         lo=0, hi=1000, read_only=True),
+        "controller_period_samples": Setting(1, "the controller acts on every N-th state (stamps multiple of N state "
+                                             "periods): commands change only at those slot starts; must match the "
+                                             "controller", lo=1, hi=10_000, read_only=True),
+        "delay_samples": Setting(1, "controller periods between a state and the slot where its command is applied "
+                                 "(the controller design's loop delay); must match the controller", lo=0, hi=256,
+                                 read_only=True),
         "command_timeout": Setting(0.05, "a command received longer ago than this (simulation time) is replaced "
                                    "by 0 V (fail-safe); set at start", "s", lo=0.0, lo_open=True, read_only=True),
         "divergence_limit": Setting(0.01, "max |w| above which the simulation holds and reports ERROR (guard); "
@@ -129,6 +138,7 @@ def plant_settings(model: PanelModel) -> dict[str, Setting]:
         "impulse_magnitude": Setting(0.01, "impulse of the ~/impulse point force", "N s"),
         "impulse_x": Setting(0.25, "impulse point: fraction of the panel length along the flow", lo=0.0, hi=1.0),
         "impulse_y": Setting(0.25, "impulse point: fraction of the panel width across the flow", lo=0.0, hi=1.0),
+        **sensor_settings(),
     }
 
 
@@ -156,7 +166,7 @@ def check_settings(model: PanelModel, merged: Mapping[str, Any], changed: Mappin
             actuator_layout(model, parse_layout(str(merged["actuators"]).strip().strip("[]()")))
         except ValueError as exc:
             return f"actuators: {exc}"
-    return None
+    return check_sensor_settings(model, merged, changed)
 
 
 # ----------------------------------------------------------------------------------- numerics
@@ -188,8 +198,10 @@ class _Discretizer:
     """Per-lambda cache of the period matrix for one (model, layout, turbulence, dt, steps per period)."""
 
     def __init__(self, model: PanelModel, E: np.ndarray, F_d: np.ndarray, dt: float, n_sub: int,
-                 pool: ThreadPoolExecutor | None):
+                 pool: ThreadPoolExecutor | None, sensors: SensorChain | None = None):
         self.model, self.E, self.F_d, self.dt, self.n_sub = model, E, F_d, dt, n_sub
+        # with an analog anti-alias filter its states advance with the plant's (one matrix exponential)
+        self.sensors = sensors if sensors is not None and sensors.n_filter else None
         self._cache: OrderedDict[float, np.ndarray] = OrderedDict()
         self._futures: dict[float, Future] = {}
         self._lock = threading.Lock()
@@ -197,7 +209,11 @@ class _Discretizer:
         self.computed = 0
 
     def _compute(self, lam: float) -> np.ndarray:
-        Ad, Bd = plant_matrices(self.model, lam, self.E, self.F_d, self.dt)
+        if self.sensors is None:
+            Ad, Bd = plant_matrices(self.model, lam, self.E, self.F_d, self.dt)
+        else:
+            S, B = state_matrices(self.model, lam, np.hstack([self.E, self.F_d]))
+            Ad, Bd = discretize(*self.sensors.augment(S, B, lam), self.dt)
         AB = period_matrix(Ad, Bd, self.n_sub)
         with self._lock:
             self._cache[lam] = AB
@@ -241,10 +257,16 @@ class Structure:
     disc: _Discretizer
     n_sub: int
     dt_ns: int
+    sensors: SensorChain | None = None  # the virtual sensors (None: off)
 
     @property
     def period_ns(self) -> int:
         return self.n_sub * self.dt_ns
+
+    @property
+    def n_filter(self) -> int:
+        """Anti-alias filter states advanced with the plant's."""
+        return 0 if self.sensors is None else self.sensors.n_filter
 
 
 def build_structure(base: PanelModel, p: Mapping[str, Any], pool: ThreadPoolExecutor | None = None) -> Structure:
@@ -254,52 +276,55 @@ def build_structure(base: PanelModel, p: Mapping[str, Any], pool: ThreadPoolExec
     F_d = disturbance_matrix(model, int(p["turbulence_modes"]))
     n_sub = max(1, round(1.0 / (p["publish_rate"] * p["dt"])))
     dt_ns = max(1, round(p["dt"] * 1e9))
-    return Structure(model, layout, F_d, _Discretizer(model, layout.E, F_d, float(p["dt"]), n_sub, pool), n_sub,
-                     dt_ns)
+    sensors = sensor_chain(model, p, layout.E, F_d, n_sub * dt_ns) if "sensors.layout" in p else None
+    return Structure(model, layout, F_d, _Discretizer(model, layout.E, F_d, float(p["dt"]), n_sub, pool, sensors),
+                     n_sub, dt_ns, sensors)
 
 
 # ----------------------------------------------------------------------------------- commands
-@dataclass(frozen=True)
-class _Command:
-    u: np.ndarray
-    received_ns: int  # sim time of receipt (the plant's clock)
-    echo_ns: int | None  # stamp of the state it answers
-    effective_ns: int  # when it starts to act
-
-
 @dataclass
 class CommandStats:
     received: int = 0
     rejected: int = 0
     clipped: int = 0
-    late: int = 0  # arrived after their slot (t_k + delay)
-    superseded: int = 0  # overtaken by a newer answer before they could act
-    stale_periods: int = 0  # periods in which the held command timed out (0 V applied)
+    on_time: int = 0  # slots whose own command had arrived by the slot start
+    late: int = 0  # slots whose own command had not arrived (the previous one was held)
+    superseded: int = 0  # commands replaced before their slot was used
+    dropped: int = 0  # commands dropped from a flooded queue
+    stale_periods: int = 0  # state periods with 0 V because the held command was older than the timeout
 
 
 class CommandSchedule:
-    """Received piezo commands and the rule that applies them (see the module docstring). Thread-safe.
+    """The plant side of the command slot rule (:class:`panel_flutter_ros.control.delayed.CommandSchedule`,
+    the rule the controller's design assumes), with what a plant facing the network needs on top:
+    thread safety, answers accepted only to states this plant published (a stamp from the future or a
+    forged one is rejected), clipping at ``v_max`` (counted), lock-step waiting, statistics.
 
     ``submit`` is called from the receiving thread, :meth:`take` from the stepping thread.
     """
 
-    def __init__(self, n_patches: int, v_max: float):
+    def __init__(self, n_patches: int, v_max: float, timing: LoopTiming, timeout_ns: int):
         self.m = int(n_patches)
         self.v_max = float(v_max)
+        self.timing = timing
+        self.timeout_ns = int(timeout_ns)
         self._cv = threading.Condition()
-        self._queue: list[_Command] = []  # sorted by effective time
-        self._current: _Command | None = None
-        self._published: list[int] = []  # stamps of published states (sorted), to validate echoes
+        self._slots = SlotSchedule(timing, timeout_ns=self.timeout_ns)
+        self._hold: np.ndarray | None = None  # voltages over the current slot
+        self._published: list[int] = []  # stamps of published controller samples (sorted)
         self._answered: set[int] = set()
         self.stats = CommandStats()
         self.stale = False
+        self._had_command = False
 
     @property
     def condition(self) -> threading.Condition:
         return self._cv
 
     def published(self, stamp_ns: int) -> None:
-        """A state stamped ``stamp_ns`` was published (answers may now echo it)."""
+        """A state stamped ``stamp_ns`` was published (answers may now echo it, if it is a controller sample)."""
+        if self.timing.sample_index(stamp_ns) is None:
+            return
         with self._cv:
             if not self._published or stamp_ns > self._published[-1]:
                 self._published.append(stamp_ns)
@@ -309,54 +334,44 @@ class CommandSchedule:
                     self._answered.difference_update(old)
 
     def clear(self) -> None:
+        """Forget every command (reset)."""
         with self._cv:
-            self._queue.clear()
-            self._current = None
+            self._slots = SlotSchedule(self.timing, timeout_ns=self.timeout_ns)
+            self._hold = None
             self.stale = False
+            self._had_command = False
             self._cv.notify_all()
 
-    def submit(self, u: np.ndarray, echo_ns: int | None, received_ns: int, delay_ns: int, step_ns: int,
-               lock_step: bool = False) -> str | None:
-        """Queue a command received at sim time ``received_ns``; returns the reason it was rejected, or None.
-
-        ``delay_ns``: the configured command delay; ``step_ns``: the internal step (application
-        times are rounded up to it). Voltages beyond ``v_max`` are clipped (counted). In
-        ``lock_step`` only answers to published states count (an unsolicited command would make
-        the run depend on message timing).
-        """
+    def submit(self, u: np.ndarray, echo_ns: int | None, received_ns: int) -> str | None:
+        """Queue a command received at sim time ``received_ns``; returns the reason it was rejected, or None."""
         u = np.asarray(u, dtype=float)
         if u.shape != (self.m,) or not np.all(np.isfinite(u)):
             self.stats.rejected += 1
             return f"expected {self.m} finite voltages"
-        if lock_step and echo_ns is None:
+        if echo_ns is None:
             self.stats.rejected += 1
-            return "lock-step: a command that answers no state is ignored"
+            return "a command must answer a state (layout label state_stamp_ns=...): ignored"
         with self._cv:
-            if echo_ns is not None:
-                k = bisect.bisect_left(self._published, echo_ns)
-                if k == len(self._published) or self._published[k] != echo_ns:
-                    self.stats.rejected += 1
-                    newest = self._published[-1] if self._published else None
-                    when = ("from the future" if newest is None or echo_ns > newest
-                            else "older than the states the plant remembers (a very late answer)" if k == 0
-                            else "not a published state")
-                    return (f"echoed state stamp {echo_ns} ns is {when} (newest published "
-                            f"{'none' if newest is None else newest} ns): command ignored")
-            self.stats.received += 1
+            k = bisect.bisect_left(self._published, echo_ns)
+            if k == len(self._published) or self._published[k] != echo_ns:
+                self.stats.rejected += 1
+                newest = self._published[-1] if self._published else None
+                when = ("from the future" if newest is None or echo_ns > newest else
+                        "not a controller sample" if self.timing.sample_index(echo_ns) is None else
+                        "older than the states the plant remembers (a very late answer)" if k == 0 else
+                        "not a published state")
+                return (f"echoed state stamp {echo_ns} ns is {when} (newest published controller sample "
+                        f"{'none' if newest is None else newest} ns): command ignored")
             if np.any(np.abs(u) > self.v_max):
                 self.stats.clipped += 1
                 u = np.clip(u, -self.v_max, self.v_max)
-            slot = received_ns if echo_ns is None else max(echo_ns + delay_ns, received_ns)
-            if echo_ns is not None and echo_ns + delay_ns < received_ns:
-                self.stats.late += 1
-            eff = -(-slot // step_ns) * step_ns  # next internal-step boundary
-            cmd = _Command(u.copy(), int(received_ns), echo_ns, int(eff))
-            keys = [c.effective_ns for c in self._queue]
-            self._queue.insert(bisect.bisect_right(keys, eff), cmd)
-            if len(self._queue) > 1000:
-                del self._queue[:-1000]
-            if echo_ns is not None:
-                self._answered.add(echo_ns)
+            try:
+                self._slots.submit(echo_ns, u, received_ns)
+            except CommandError as exc:
+                self.stats.rejected += 1
+                return str(exc)
+            self.stats.received += 1
+            self._answered.add(echo_ns)
             self._cv.notify_all()
         return None
 
@@ -379,35 +394,37 @@ class CommandSchedule:
                 self._cv.wait(min(remaining, 0.05))
         return True
 
-    def take(self, t0_ns: int, n_sub: int, dt_ns: int, timeout_ns: int) -> np.ndarray:
-        """Voltages held over each internal step ``t0 + j dt`` of the coming period (n_sub, m)."""
-        U = np.zeros((n_sub, self.m))
-        stale = False
+    def take(self, t0_ns: int, n_sub: int) -> np.ndarray:
+        """Voltages held over each internal step of the state period starting at ``t0_ns`` (n_sub, m).
+
+        Commands change only at slot starts (multiples of the controller period): there the newest
+        arrived command whose slot has begun takes over; 0 V when none, or when it is older than the
+        timeout (by its arrival).
+        """
         with self._cv:
-            cur = self._current
-            for j in range(n_sub):
-                s = t0_ns + j * dt_ns
-                while self._queue and self._queue[0].effective_ns <= s:
-                    nxt = self._queue.pop(0)
-                    if (cur is not None and nxt.echo_ns is not None and cur.echo_ns is not None
-                            and nxt.echo_ns < cur.echo_ns):
-                        self.stats.superseded += 1  # an older answer arriving late: the newer one stays
-                        continue
-                    cur = nxt
+            if t0_ns % self.timing.controller_period_ns == 0:
+                before = (self._slots.on_time, self._slots.late, self._slots.superseded, self._slots.dropped)
+                cur = self._slots.advance(t0_ns)
                 if cur is not None:
-                    if s - cur.received_ns <= timeout_ns:
-                        U[j] = cur.u
-                    else:
-                        stale = True
-            self._current = cur
-        if stale:
+                    self._had_command = True
+                if self._had_command:  # slots before the first command are neither late nor on time
+                    self.stats.on_time += self._slots.on_time - before[0]
+                    self.stats.late += self._slots.late - before[1]
+                self.stats.superseded += self._slots.superseded - before[2]
+                self.stats.dropped += self._slots.dropped - before[3]
+                self.stale = cur is None and self._had_command
+                self._hold = None if cur is None else cur.u
+            hold = self._hold
+        if self.stale:
             self.stats.stale_periods += 1
-        self.stale = stale
+        U = np.zeros((n_sub, self.m))
+        if hold is not None:
+            U[:] = hold
         return U
 
     @property
     def has_command(self) -> bool:
-        return self._current is not None
+        return self._had_command
 
 
 # ----------------------------------------------------------------------------------- simulator
@@ -448,9 +465,23 @@ class PlantSimulator:
         self.lam_used = self.lam
         self.held = False
         self.hold_reason = ""
+        self.held_lambda = float("nan")  # lambda at which the divergence guard held the state
         self.stats = PlantStats()
-        self.commands = CommandSchedule(self.struct.layout.n_patches, self.struct.layout.v_max)
+        self.commands = self._schedule()
+        self.applied = np.zeros(self.struct.layout.n_patches)  # voltages at the start of the last period [V]
+        self.applied_ns = 0  # ... which started at this sim time
+        # inputs held over the last internal step (what a sample at t_ns sees: the left limit) and the
+        # anti-alias filter states of the virtual sensors
+        self.u_held = np.zeros(self.struct.layout.n_patches)
+        self.d_held = np.zeros(self.struct.F_d.shape[1])
+        self.f = np.zeros(self.struct.n_filter)
         self._wmask = model.translation_mask
+
+    def _schedule(self) -> CommandSchedule:
+        p = self.p
+        timing = LoopTiming(self.struct.period_ns * 1e-9, int(p["controller_period_samples"]), int(p["delay_samples"]))
+        return CommandSchedule(self.struct.layout.n_patches, self.struct.layout.v_max, timing,
+                               int(float(p["command_timeout"]) * 1e9))
 
     # ..................................................................... derived
     @property
@@ -464,10 +495,6 @@ class PlantSimulator:
     @property
     def period_ns(self) -> int:
         return self.struct.period_ns
-
-    @property
-    def delay_ns(self) -> int:
-        return int(self.p["command_delay_periods"]) * self.period_ns
 
     @property
     def finished(self) -> bool:
@@ -493,14 +520,13 @@ class PlantSimulator:
         """Take new settings into use at the current step boundary (``struct`` for structural changes)."""
         lam_now = self.lam
         self.p = dict(merged)
-        if struct is not None:
-            self.struct = struct
-            m = struct.layout.n_patches
-            if m != self.commands.m or struct.layout.v_max != self.commands.v_max:
-                old = self.commands
-                self.commands = CommandSchedule(m, struct.layout.v_max)
-                self.commands.stats = old.stats
-                self.commands._published = old._published
+        if struct is not None or "command_timeout" in changed:
+            if struct is not None:
+                self.struct = struct
+                self._fit_sensor_state()
+            old = self.commands
+            self.commands = self._schedule()  # (a new layout or period: commands for the old one are void)
+            self.commands.stats = old.stats
             if "turbulence_modes" in changed:
                 self.turbulence = Turbulence(int(merged["turbulence_modes"]), float(merged["turbulence_cutoff"]),
                                              float(merged["dt"]), int(merged["turbulence_seed"]))
@@ -515,13 +541,39 @@ class PlantSimulator:
         if "lambda" in changed or "lambda_max" in changed:
             self.lam = self.lambda_at(self.t_ns)
 
+    def _fit_sensor_state(self) -> None:
+        st = self.struct
+        if self.f.shape != (st.n_filter,):
+            self.f = np.zeros(st.n_filter)
+        if self.u_held.shape != (st.layout.n_patches,):
+            self.u_held = np.zeros(st.layout.n_patches)
+        if self.d_held.shape != (st.F_d.shape[1],):
+            self.d_held = np.zeros(st.F_d.shape[1])
+
+    @property
+    def sensors(self) -> SensorChain | None:
+        return self.struct.sensors
+
+    def sensor_sample(self) -> np.ndarray | None:
+        """The virtual sensors' channels [SI] at the current state (None: sensors off, or ``t_ns`` is not a
+        sensor sample). Call once per state: each call draws the sample's noise."""
+        ch = self.struct.sensors
+        if ch is None:
+            return None
+        return ch.sample(self.t_ns, self.x, self.f, self.u_held, self.d_held, self.lam_used)
+
     # ..................................................................... operations
     def reset(self) -> None:
         """State and turbulence to zero (re-seeded), commands forgotten, hold cleared, ramp restarted."""
         self.x[:] = 0.0
+        self.f[:] = 0.0
+        self.u_held[:] = 0.0
+        self.d_held[:] = 0.0
+        if self.struct.sensors is not None:
+            self.struct.sensors.reset()
         self.turbulence.reset(int(self.p["turbulence_seed"]))
         self.commands.clear()
-        self.held, self.hold_reason = False, ""
+        self.held, self.hold_reason, self.held_lambda = False, "", float("nan")
         self.lam_anchor, self.t_anchor = float(self.p["lambda"]), self.t_ns
         self.lam = self.lambda_at(self.t_ns)
         self.stats.resets += 1
@@ -549,7 +601,8 @@ class PlantSimulator:
         tol = float(p["lambda_tolerance"])
         lam_used = quantized_lambda(self.lam, self.lam_anchor, tol, ramping)
         self.lam_used = lam_used = min(max(lam_used, 0.0), float(p["lambda_max"]))
-        U = self.commands.take(t0, n_sub, dt_ns, int(p["command_timeout"] * 1e9))
+        U = self.commands.take(t0, n_sub)
+        self.applied, self.applied_ns = U[0].copy(), t0
         if not self.held:
             AB = st.disc.get(lam_used)
             if ramping:
@@ -558,20 +611,25 @@ class PlantSimulator:
                     st.disc.prefetch(nxt)
             intensity = float(p["turbulence_intensity"])
             d = self.turbulence.block(n_sub) * intensity if intensity > 0 else np.zeros((n_sub, r))
-            v = np.empty(n2 + n_sub * (m + r))
+            nf = st.n_filter
+            v = np.empty(n2 + nf + n_sub * (m + r))
             v[:n2] = self.x
-            inputs = v[n2:].reshape(n_sub, m + r)
+            v[n2 : n2 + nf] = self.f
+            inputs = v[n2 + nf :].reshape(n_sub, m + r)
             inputs[:, :m] = U
             inputs[:, m:] = d
             with np.errstate(all="ignore"):
-                x = AB @ v
+                xf = AB @ v
+            x = xf[:n2]
             t1 = t0 + n_sub * dt_ns
-            if not np.isfinite(x).all():
+            if not np.isfinite(xf).all():
                 self._hold("the state would not be finite", t1)
             else:
                 w = np.abs(x[: self.n][self._wmask])
                 wmax = float(w.max()) if w.size else 0.0
                 self.x = x
+                self.f = xf[n2:]
+                self.u_held, self.d_held = U[-1].copy(), d[-1].copy()
                 self.stats.max_abs_w = wmax
                 if wmax > p["divergence_limit"]:
                     self._hold(f"max |w| = {wmax:.4g} m exceeds divergence_limit = {p['divergence_limit']:g} m", t1)
@@ -581,5 +639,6 @@ class PlantSimulator:
 
     def _hold(self, reason: str, t_ns: int) -> None:
         self.held = True
+        self.held_lambda = self.lam
         self.hold_reason = (f"diverged at t={t_ns * 1e-9:.6f} s, lambda={self.lam:.6g}: {reason}; "
                             "state held, reset to continue")

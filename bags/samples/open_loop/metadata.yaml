@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 44601168285
+    nanoseconds: 44898746004
   starting_time:
-    nanoseconds_since_epoch: 1797333535806379739
-  message_count: 3329
+    nanoseconds_since_epoch: 1797342997553885639
+  message_count: 3605
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -177,6 +177,28 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4
     message_count: 4
   - topic_metadata:
+      name: /panel/applied_command
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+    message_count: 276
+  - topic_metadata:
       name: /clock
       type: rosgraph_msgs/msg/Clock
       serialization_format: cdr
@@ -227,11 +249,12 @@ rosbag2_bagfile_information:
   files:
   - path: open_loop_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797333535806379739
+      nanoseconds_since_epoch: 1797342997553885639
     duration:
-      nanoseconds: 44601168285
-    message_count: 3329
+      nanoseconds: 44898746004
+    message_count: 3605
   custom_data:
     panel_flutter_ros.recorder: /panel/recorder
+    panel_flutter_ros.angle_unit: rad
     panel_flutter_ros.status: complete
   ros_distro: ''
