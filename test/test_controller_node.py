@@ -367,7 +367,8 @@ def test_controller_answers_the_newest_state_not_a_queue() -> None:
         probe = Probe(ctx, ns)
         probe_spin = Spinner(ctx, probe)
         ctl = ControllerNode(namespace=ns, context=ctx,
-                             parameter_overrides={"predict_boundary": False, "delay_samples": 0})
+                             parameter_overrides={"predict_boundary": False, "delay_samples": 0,
+                                                  "state_source": "probe"})
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(ctl)
         try:

@@ -229,7 +229,7 @@ def test_real_time_stamps_are_ros_time_and_echoes_map_back() -> None:
     ns = "/t_plant_rostime"
     with ros() as ctx:
         probe = Probe(ctx, ns)
-        plant = PlantNode(namespace=ns, context=ctx, parameter_overrides={"lambda": 100.0})
+        plant = PlantNode(namespace=ns, context=ctx, parameter_overrides={"lambda": 100.0, "command_source": "probe"})
         sp = Spinner(ctx, probe, plant)
         try:
             assert plant.time_base == "ros" and plant.frame_id == "t_plant_rostime"
@@ -283,7 +283,8 @@ def test_configured_rate_and_runtime_parameters() -> None:
                 assert r.reason, f"{name}: no reason given"
             # protections, hardware and what the loop design assumes are read-only at run time
             for name, value in {"publish_rate": 1000.0, "dt": 5e-5, "actuators": "end", "divergence_limit": 1e9,
-                                "command_timeout": 1e9, "lambda_max": 1e5, "command_delay_periods": 1000,
+                                "command_timeout": 1e9, "lambda_max": 1e5, "delay_samples": 200,
+                                "controller_period_samples": 10,
                                 "command_source": "*"}.items():
                 r = plant.set_parameters([Parameter(name, value=value)])[0]
                 assert not r.successful and "read-only" in r.reason, (name, r.reason)

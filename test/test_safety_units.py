@@ -115,18 +115,21 @@ def test_flight_condition_range(model):
 def test_protections_are_read_only(model):
     plant = plant_settings(model)
     for k in ("command_timeout", "divergence_limit", "lambda_max", "actuators", "dt", "publish_rate",
-              "command_delay_periods"):
+              "controller_period_samples", "delay_samples"):
         assert plant[k].read_only, k
     for k in ("lambda", "lambda_rate", "mach", "turbulence_intensity"):
         assert not plant[k].read_only, k  # the experiment itself stays settable, bounded by lambda_max
     assert plant["lambda_max"].default == default_lambda_max(model)
     ctl = controller_settings(model, 508.6)
-    for k in ("v_max", "state_timeout", "actuators", "max_displacement"):
+    for k in ("v_max", "state_timeout", "actuators", "max_displacement", "controller_period_samples",
+              "delay_samples"):
         assert ctl[k].read_only, k
     for k in ("q", "r", "lambda_design", "modes", "enabled"):
         assert not ctl[k].read_only, k
     for k in ("warn_angle", "error_angle", "warn_damping", "error_damping", "coalescence_separation", "warn_margin",
-              "error_margin", "model.enabled", "data.enabled", "warning_source", "lambda_max"):
+              "error_margin", "model.enabled", "data.enabled", "sensors.enabled", "warning_source", "lambda_max",
+              "sensors.update_rate", "data.persistence", "sensors.persistence", "frozen_samples", "follow_controller",
+              "closed_loop.window", "closed_loop.min_similarity", "closed_loop.max_lag", "closed_loop.hold"):
         assert k in PROTECTIONS and MONITOR_SETTINGS[k].read_only, k
 
 

@@ -422,7 +422,6 @@ class ControllerNode(Node):
         u = self._publish_command(u, t_ns)
         if u is None:
             return None
-        self.commands += 1
         self._compute_us = 0.9 * self._compute_us + 0.1 * (time.perf_counter() - t0) * 1e6
         return u
 
