@@ -32,6 +32,7 @@ from test_plant_node import REPO, Probe, Spinner, make_command, ros, wait_for
 
 from panel_flutter_ros.interfaces.flight import FlightSample
 from panel_flutter_ros.interfaces.levels import Level
+from panel_flutter_ros.interfaces.state import stamp_to_ns
 from panel_flutter_ros.ros.controller import ControllerNode
 from panel_flutter_ros.ros.messages import flight_msg
 from panel_flutter_ros.ros.monitor import MonitorNode
@@ -56,6 +57,11 @@ class Peer(Node):
 
     def logged(self, words: str) -> bool:
         return any(words in m.msg for m in list(self.logs))
+
+
+def latest(probe: Probe) -> int:
+    """The stamp of the newest state the probe received (a valid command must answer a published state)."""
+    return stamp_to_ns(probe.states[-1].header.stamp)
 
 
 def _set(peer: Node, service: str, **values) -> list:
@@ -91,8 +97,8 @@ def test_forged_commands_from_another_node_are_ignored_and_reported() -> None:
         sp = Spinner(ctx, probe, intruder, plant)
         try:
             wait_for(lambda: intruder.cmd.get_subscription_count() >= 1 and len(probe.states) > 20, 30, "plant up")
-            for _ in range(200):
-                intruder.cmd.publish(make_command(np.full(16, 200.0)))
+            for _ in range(200):  # valid answers to published states: only the sender is wrong
+                intruder.cmd.publish(make_command(np.full(16, 200.0), latest(probe)))
                 time.sleep(0.002)
             wait_for(lambda: plant.command_gate.rejected[f"{ns}/intruder"] >= 100, 20, "forged commands rejected")
             time.sleep(0.2)
@@ -106,7 +112,7 @@ def test_forged_commands_from_another_node_are_ignored_and_reported() -> None:
             ctl = Peer(ctx, ns, "controller")
             sp.add(ctl)
             wait_for(lambda: ctl.cmd.get_subscription_count() >= 1, 10, "controller publisher matched")
-            ctl.cmd.publish(make_command(np.full(16, 200.0)))
+            ctl.cmd.publish(make_command(np.full(16, 200.0), latest(probe)))
             wait_for(lambda: np.any(plant.state), 10, "the controller's command applied")
         finally:
             sp.close()
@@ -130,7 +136,7 @@ def test_forged_future_echo_stamp_does_not_stay_applied() -> None:
             time.sleep(0.3)
             assert not np.any(plant.state) and plant.sim.commands.stats.received == 0
             # a valid command acts, then expires by receive time
-            probe.cmd_pub.publish(make_command(np.full(16, 20.0)))
+            probe.cmd_pub.publish(make_command(np.full(16, 20.0), latest(probe)))
             wait_for(lambda: plant.sim.commands.stats.received == 1, 10, "valid command")
             wait_for(lambda: plant.diag.count("command_stale") >= 1 and plant.sim.commands.stale, 10,
                      "command expired after command_timeout")
@@ -198,8 +204,9 @@ def test_floods_of_forged_and_malformed_commands_do_not_stall_the_plant() -> Non
             wait_for(lambda: ctl.cmd.get_subscription_count() >= 1 and intruder.cmd.get_subscription_count() >= 1
                      and len(probe.states) > 20, 30, "plant up")
             n0 = len(probe.states)
-            forged, nan, short = make_command(np.full(16, 200.0)), _raw_command(np.full(16, np.nan)), \
-                make_command(np.ones(3))
+            echo = latest(probe)
+            forged, nan, short = make_command(np.full(16, 200.0), echo), _raw_command(np.full(16, np.nan)), \
+                make_command(np.ones(3), echo)
             for i in range(3000):  # in bursts: a reliable writer keeps its last 500 (a flood overwrites the rest)
                 intruder.cmd.publish(forged)
                 ctl.cmd.publish(nan if i % 2 else short)
@@ -527,12 +534,18 @@ def test_sros2_policy_is_valid_and_generates_artifacts(tmp_path: Path) -> None:
     policy = REPO / "config" / "sros2" / "policy.xml"
     tree = sros2.load_policy(policy)  # XInclude + XMLSchema(policy.xsd).assertValid
     enclaves = [e.get("path") for e in tree.find("enclaves")]
-    assert enclaves == [f"/panel_flutter_ros/{n}" for n in ("plant", "controller", "monitor", "recorder", "operator")]
-    publishers = {e.get("path").rsplit("/", 1)[1]: [t.text for t in e.iter("topic")
-                                                    if t.getparent().get("publish") == "ALLOW"]
-                  for e in tree.iter("enclave")}
-    assert [n for n, topics in publishers.items() if "piezo_command" in topics] == ["controller"]
-    assert [n for n, topics in publishers.items() if "state" in topics] == ["plant"]
+    names = ("plant", "controller", "plant_controller", "monitor", "recorder", "operator")
+    assert enclaves == [f"/panel_flutter_ros/{n}" for n in names]
+    # (enclave, node) -> topics the node may publish; plant_controller: both nodes in one process
+    publishers = {(e.get("path").rsplit("/", 1)[1], prof.get("node")):
+                  [t.text for t in prof.iter("topic") if t.getparent().get("publish") == "ALLOW"]
+                  for e in tree.iter("enclave") for prof in e.iter("profile")}
+    assert [k for k, topics in publishers.items() if "piezo_command" in topics] == [
+        ("controller", "controller"), ("plant_controller", "controller")]
+    assert [k for k, topics in publishers.items() if "state" in topics] == [("plant", "plant"),
+                                                                            ("plant_controller", "plant")]
+    assert all("sensors" in publishers[k] and "applied_command" in publishers[k] for k in
+               (("plant", "plant"), ("plant_controller", "plant")))
     ros2 = _ros2()
     if ros2 is None:
         pytest.skip("ros2 CLI not installed")
@@ -542,7 +555,7 @@ def test_sros2_policy_is_valid_and_generates_artifacts(tmp_path: Path) -> None:
     r = subprocess.run([ros2, "security", "generate_artifacts", "-k", str(ks), "-p", str(policy)], env=env,
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
-    for n in ("plant", "controller", "monitor", "recorder", "operator"):
+    for n in names:
         d = ks / "enclaves" / "panel_flutter_ros" / n
         assert (d / "permissions.p7s").stat().st_size > 0 and (d / "cert.pem").exists() and (d / "key.pem").exists()
     perms = (ks / "enclaves" / "panel_flutter_ros" / "plant" / "permissions.xml").read_text()

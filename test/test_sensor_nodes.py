@@ -72,6 +72,13 @@ class SensorProbe(Probe):
         self.pub_flight = self.create_publisher(FluidPressure, "dynamic_pressure", STATE_QOS)
 
 
+def raw_sample(names: list[str], t_ns: int, values: np.ndarray) -> JointState:
+    """A sensors message with any values (the suite's builder refuses non-finite ones, a faulty source does not)."""
+    msg = JointState(name=list(names), position=[float(v) for v in values])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+    return msg
+
+
 def echo(cmd) -> int | None:
     for d in cmd.layout.dim[1:]:
         if d.label.startswith(STAMP_LABEL_PREFIX):
@@ -143,6 +150,9 @@ def test_plant_sensor_layout_checked_and_none_switches_them_off() -> None:
 
 
 # ------------------------------------------------------------------------------------------ monitor
+LOST = range(3150, 3152)  # sensor samples the monitor test does not send (after the estimates it checks)
+
+
 def test_monitor_sensors_estimator_and_bad_sensor_input() -> None:
     ns = "/t_sens_mon"
     lam = 0.6 * BOUNDARY
@@ -157,7 +167,7 @@ def test_monitor_sensors_estimator_and_bad_sensor_input() -> None:
     with ros() as ctx:
         probe = SensorProbe(ctx, ns)
         mon = MonitorNode(namespace=ns, context=ctx, parameter_overrides={
-            "stale_timeout": 600.0, "sensors.window": 0.5, "warning_source": "all"})
+            "stale_timeout": 600.0, "sensors.window": 0.5, "warning_source": "all", "state_source": "probe"})
         sp = Spinner(ctx, probe, mon)
         try:
             wait_for(lambda: mon.count_subscribers(f"{ns}/sensors") >= 1, 20, "monitor subscription")
@@ -171,16 +181,22 @@ def test_monitor_sensors_estimator_and_bad_sensor_input() -> None:
                 if k == 500:
                     probe.pub_samples.publish(SensorMessage(desc.channel_names[:-1]).fill(t, y[:-1]))  # length
                     probe.pub_samples.publish(bad.fill(t, y))  # unknown channel name
-                    probe.pub_samples.publish(sm.fill(t, np.full(9, np.nan)))  # NaN
+                    probe.pub_samples.publish(raw_sample(desc.channel_names, t, np.full(9, np.nan)))  # NaN
+                    probe.pub_samples.publish(sm.fill(t, np.full(9, 1e30)))  # beyond any panel's response
                 if k % 20 == 0 or k == len(T) - 1:  # the stamped flight condition, as the plant at 100 Hz
                     probe.pub_flight.publish(flight_msg(FlightSample(t, float(MODEL.flight(lam).q))))
+                if k in LOST:
+                    continue  # lost in transport: counted, not silent
                 probe.pub_samples.publish(sm.fill(t, y))
                 if k % 400 == 399:
                     wait_for(lambda k=k: mon._sensor_samples >= k - 50, 30, "the monitor to keep up")
-            wait_for(lambda: mon._sensor_samples >= len(T) and mon.pipeline.pending == 0, 60, "every sample")
+            wait_for(lambda: mon._sensor_samples >= len(T) - len(LOST) and mon.pipeline.pending == 0, 60,
+                     "every sample")
             wait_for(lambda: len(mon.history("sensors")) >= 8, 60, "sensors estimates")
             reader = mon._sensor_reader
-            assert reader.rejected_by_kind == {"length": 1, "names": 1, "nonfinite": 1}, reader.rejected_by_kind
+            assert reader.rejected_by_kind == {"length": 1, "names": 1, "nonfinite": 1, "range": 1}, \
+                reader.rejected_by_kind
+            assert mon.pipeline.sensor_losses.missing == len(LOST) and mon.pipeline.sensor_losses.gaps == 1
             est = mon.history("sensors")
             angles = [e.angle_deg for e in est]
             model_angle = mon.last_estimate("model").angle_deg
@@ -192,6 +208,7 @@ def test_monitor_sensors_estimator_and_bad_sensor_input() -> None:
                      "the sensors estimator status")
             *_, values = [d for d in probe.diag if d[0] == f"{ns}/monitor: sensors estimator"][-1]
             assert values["rejected_names"] == "1" and values["samples_before_layout"] == "1"
+            assert values["rejected_range"] == "1" and values["samples_missing"] == str(len(LOST))
             assert "acc9" in values["sensors"] and min(abs(float(values["angle_deg"]) - a) for a in angles) < 1e-3
         finally:
             sp.close()
@@ -221,7 +238,7 @@ def test_lqg_controller_parameters_rejected_with_reasons() -> None:
 
 def test_lqg_controller_answers_every_sensor_sample_exactly() -> None:
     ns = "/t_lqg_ans"
-    over = {"predict_boundary": False, "feedback": "lqg", "lqg.schedule": False}
+    over = {"predict_boundary": False, "feedback": "lqg", "lqg.schedule": False, "state_source": "probe"}
     _, desc = chain_description(**{"sensors.antialias_hz": 400.0})
     wrong = SensorDescription.from_json(desc.to_json().replace('"antialias_hz": 400.0', '"antialias_hz": 0.0'))
     fb = output_feedback_from_settings(MODEL, lqg_values(**over), disturbance_matrix(MODEL, 4))
@@ -251,7 +268,8 @@ def test_lqg_controller_answers_every_sensor_sample_exactly() -> None:
             for k in range(1, len(Y)):
                 t = k * period
                 if k == 30:
-                    probe.pub_samples.publish(sm.fill(t, np.full(9, np.inf)))  # not answered
+                    probe.pub_samples.publish(raw_sample(desc.channel_names, t, np.full(9, np.inf)))  # not answered
+                    probe.pub_samples.publish(sm.fill(t, np.full(9, 1e30)))  # beyond physical bounds: neither
                 probe.pub_samples.publish(sm.fill(t, Y[k]))
                 expect[t] = law.command(Y[k], t)
                 wait_for(lambda t=t: any(echo(c) == t for c in list(probe.commands)), 20, f"the answer to {t}")
@@ -259,7 +277,7 @@ def test_lqg_controller_answers_every_sensor_sample_exactly() -> None:
             assert sorted(got) == sorted(expect)
             for t, u in expect.items():
                 np.testing.assert_allclose(got[t], u, rtol=0, atol=1e-9 * max(1.0, np.abs(u).max()))
-            assert ctl.sensor_reader.rejected_by_kind == {"nonfinite": 1}
+            assert ctl.sensor_reader.rejected_by_kind == {"nonfinite": 1, "range": 1}
             # a missing sample restarts the estimate (the recursion keeps the commands in flight)
             t = (len(Y) + 5) * period
             probe.pub_samples.publish(sm.fill(t, Y[1]))
