@@ -18,6 +18,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>service_msgs</exec_depend>
 
   <!-- Python libraries (rosdep keys; the ones named *-pip are installed from PyPI by rosdep, as
        `pip install -e .` does): numerics, plots, LQR (python-control), bags (mcap, rosbags, zstd/lz4),

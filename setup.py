@@ -33,6 +33,7 @@ setup(
             "ros-diagnostic-msgs",
             "ros-rosgraph-msgs",
             "ros-std-srvs",
+            "ros-service-msgs",  # service introspection events (ros/authority.py: callers logged)
             "ros-rmw-fastrtps-cpp",
         ],
         "test": ["pytest>=7", "pytest-timeout>=2", "ruff", "slycot", "websockets>=12", "protobuf>=4"],

@@ -72,6 +72,7 @@ DEPENDENCY_OF = {
     "rclpy": "rclpy", "launch": "launch", "launch_ros": "launch_ros", "builtin_interfaces": "builtin_interfaces",
     "rcl_interfaces": "rcl_interfaces", "std_msgs": "std_msgs", "sensor_msgs": "sensor_msgs",
     "diagnostic_msgs": "diagnostic_msgs", "rosgraph_msgs": "rosgraph_msgs", "std_srvs": "std_srvs",
+    "service_msgs": "service_msgs",
     "numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml", "matplotlib": "python3-matplotlib",
     "threadpoolctl": "python3-threadpoolctl", "zstandard": "python3-zstandard", "lz4": "python3-lz4",
     "control": "python3-control-pip", "mcap": "python3-mcap-pip", "rosbags": "python3-rosbags-pip",

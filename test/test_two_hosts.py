@@ -8,8 +8,8 @@ nothing touches a real interface. DDS: ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` 
 ``ROS_STATIC_PEERS`` of the other end, UDPv4 only (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``: both
 namespaces share /dev/shm, and Fast DDS' shared-memory transport would bypass the cut link).
 
-Expected during the cut: the controller publishes 0 V and reports stale state, the plant zeroes
-the command after ``command_timeout`` and reports it, the monitor reports STALE; after the link
+Expected during the cut: the controller sends nothing (it answers states only) and reports stale
+state, the plant zeroes the command after ``command_timeout`` and reports it, the monitor reports STALE; after the link
 returns all of them recover by themselves. The recovery times (link up -> commands resumed at the
 plant, state resumed at the controller, monitor out of STALE) are printed: measurements, not
 assertions (no test asserts a duration).
@@ -54,9 +54,10 @@ OBSERVER = textwrap.dedent("""
     def on_diag(m):
         for s in m.status:
             kv = {v.key: v.value for v in s.values}
-            if s.name == "/panel/plant" and "stale_command_periods" in kv:
+            node = s.name.split(": ")[1] if s.name.startswith("panel_flutter_ros: ") else s.name
+            if node == "/panel/plant" and "stale_command_periods" in kv:
                 log("plant", stale_periods=int(kv["stale_command_periods"]), message=s.message)
-            elif s.name == "/panel/controller" and "states_accepted" in kv:
+            elif node == "/panel/controller" and "states_accepted" in kv:
                 log("controller", message=s.message, level=int(s.level[0]))
     try:
         with rclpy.init():
@@ -223,8 +224,9 @@ def test_link_cut_between_plant_and_monitor_controller_fails_safe_and_recovers(t
     ctl_stale = [e["t"] for e in ev if e["kind"] == "controller" and "state stale" in e["message"]
                  and t_down < e["t"] < t_up + 0.5]
     assert ctl_stale, "controller did not report stale state"
-    zeros = [e for e in ev if e["kind"] == "command" and e["zero"] and not e["echo"] and t_down < e["t"] < t_up]
-    assert zeros, "controller did not publish 0 V during the cut"
+    # without state the controller sends nothing (it can only answer states); the plant falls back to 0 V
+    during = [e["t"] for e in ev if e["kind"] == "command" and t_down < e["t"] < t_up]
+    assert not [t for t in during if t > t_down + 0.5], "controller kept commanding without state"
     # the plant's cumulative count of periods at 0 V (command older than command_timeout), from its
     # /diagnostics on host A: it grows by most of the 2 s cut (4000 periods of 0.5 ms)
     plant_diag = [e for e in ev_a if e["kind"] == "plant"]
@@ -254,7 +256,7 @@ def test_link_cut_between_plant_and_monitor_controller_fails_safe_and_recovers(t
                                           and not e["zero"] and e["t"] > t_up) - t_up,
         # negative: a starved monitor took states queued before the cut and left STALE before the link returned
         "monitor out of STALE": back - t_up,
-        "controller 0 V after cut": min(e["t"] for e in zeros) - t_down,
+        "controller silent after cut": (max(during) if during else t_down) - t_down,
         "controller reports stale state after cut": min(ctl_stale) - t_down,
         "plant reports command stale after cut": (min(plant_stale) - t_down) if plant_stale else float("nan"),
         "plant periods at 0 V during the cut": float(after - before),
