@@ -204,8 +204,9 @@ def test_monitor_sensors_estimator_and_bad_sensor_input() -> None:
             assert mon.data_estimator.samples == 0  # no state: sensors only
             wait_for(lambda: len(probe.angles) >= 8, 20, "monitor/angle_sensors")
             assert all(math.isfinite(a) for a in probe.angles)
-            wait_for(lambda: any(d[0] == f"{ns}/monitor: sensors estimator" for d in list(probe.diag)), 30,
-                     "the sensors estimator status")
+            wait_for(lambda: any(d[0] == f"{ns}/monitor: sensors estimator"
+                                 and d[-1].get("samples_missing") == str(len(LOST)) for d in list(probe.diag)), 30,
+                     "the sensors estimator status with the loss")
             *_, values = [d for d in probe.diag if d[0] == f"{ns}/monitor: sensors estimator"][-1]
             assert values["rejected_names"] == "1" and values["samples_before_layout"] == "1"
             assert values["rejected_range"] == "1" and values["samples_missing"] == str(len(LOST))
