@@ -129,12 +129,14 @@ def run(name: str, args: argparse.Namespace, domain: int) -> dict:
     th.start()
     out = {"deployment": name, **dep["loop"], **dep["controller"]}
     try:
-        deadline = time.monotonic() + 180
-        while not seen["monitor_note"].startswith("closed loop"):
-            if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
-                raise RuntimeError(f"{name}: the monitor did not verify the closed loop ({seen['monitor_note']!r}); "
-                                   f"logs in {logs}")
+        # a loop the monitor cannot verify (states lost under load) is run anyway: the monitor then judges
+        # against the open loop, which is what this bench checks it says
+        deadline = time.monotonic() + 90
+        while not seen["monitor_note"].startswith("closed loop") and time.monotonic() < deadline:
+            if any(p.poll() is not None for p in procs):
+                raise RuntimeError(f"{name}: a node exited during start-up; logs in {logs}")
             time.sleep(0.2)
+        out["loop_verdict_at_ramp"] = seen["monitor_note"]
         time.sleep(args.settle)
         cli = node.create_client(SetParameters, "/panel/plant/set_parameters")
         assert cli.wait_for_service(timeout_sec=20)
@@ -198,19 +200,23 @@ def main() -> int:
     args = ap.parse_args()
     rows = [run(name, args, args.domain_id + i) for i, name in enumerate(args.deployments)]
     print("| deployment | loop (N, d) | latency p50 / p99 [ms] | late slots | predicted on time | predicted for the "
-          "measured delay | observed divergence | observed / predicted | monitor WARN / ERROR at lambda |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "measured delay | observed divergence | observed / predicted | monitor WARN / ERROR at lambda | "
+          "monitor's loop verdict at the ramp start | last warning level |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         pred = r["predicted_measured_delay"] if r["predicted_measured_delay"] is not None else r["predicted_on_time"]
         obs = r["observed_lambda"]
         ratio = obs / pred if obs and pred else math.nan
         warn = next((lam for lv, lam, _ in r["warnings"] if lv == 1), None)
         err = next((lam for lv, lam, _ in r["warnings"] if lv == 2), None)
+        levels = [lv for lv, _, _ in r["startup_warnings"] + r["warnings"]]
+        last = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}.get(levels[-1], levels[-1]) if levels else "none"
         print(f"| {r['deployment']} | {r['controller_period_samples']}, {r['delay_samples']} | "
               f"{r['command_latency_p50_ms']:.2f} / {r['command_latency_p99_ms']:.2f} | "
               f"{100 * r['late_fraction']:.1f} % | "
               f"{r['predicted_on_time']:.1f} | {r['predicted_measured_delay'] or float('nan'):.1f} | "
-              f"{obs if obs is None else round(obs, 1)} | {ratio:.3f} | {warn} / {err} |")
+              f"{obs if obs is None else round(obs, 1)} | {ratio:.3f} | {warn} / {err} | "
+              f"{r['loop_verdict_at_ramp'].split(':')[0]} | {last} |")
     return 0
 
 

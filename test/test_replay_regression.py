@@ -467,7 +467,7 @@ def test_damaged_bags_give_clear_errors(damaged: dict[str, Path]):
     clean_error(cli("evaluate", str(damaged["corrupt"])), "corrupt")
     clean_error(cli("evaluate", str(damaged["badmeta"])), "not a rosbag2 metadata file")
     clean_error(cli("replay", str(damaged["badmeta"])), "not a rosbag2 metadata file")
-    clean_error(cli("evaluate", str(damaged["nostate"])), "no state topic")
+    clean_error(cli("evaluate", str(damaged["nostate"])), "no state or sensors topic")
     clean_error(cli("replay", str(damaged["nostate"]), "--topics", f"{NS}/state"), f"{NS}/state", "available")
     # the readable part of a killed recorder's bag is still usable
     r = cli("evaluate", str(damaged["truncated"]), "--recover", "--json")

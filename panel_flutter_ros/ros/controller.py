@@ -351,16 +351,11 @@ class ControllerNode(Node):
             self.diag.event("time_jump", self.reader.notice)
         self._answer(s.t_ns, s.x, t0)
 
-    def answer(self, t_ns: int, x: np.ndarray) -> np.ndarray | None:
-        """The voltages [V] (n_patches,) answering the plant's state ``x`` stamped ``t_ns`` (also published on
-        ``piezo_command``), or None when it is not a controller sample. For a plant in the same process."""
-        if self.output_law is not None:
-            return None  # output feedback answers sensor samples (answer_sample)
-        return self._answer(int(t_ns), x, time.perf_counter())
-
-    def answer_sample(self, sample: PlantSample) -> np.ndarray | None:
-        """As :meth:`answer` for a plant in the same process (``plant_controller``): state feedback answers the
-        state, output feedback the sensor sample taken with it (None: no sensor sample at that stamp)."""
+    def answer(self, sample: PlantSample) -> np.ndarray | None:
+        """The voltages [V] (n_patches,) answering the plant's sample (also published on ``piezo_command``), or
+        None when it is not a controller sample, for a plant in the same process (``plant_controller``): state
+        feedback answers the state, output feedback the sensor sample taken with it (None: no sensor sample
+        at that stamp)."""
         if self.output_law is None:
             return self._answer(int(sample.t_ns), sample.x, time.perf_counter())
         if sample.sensors is None:
@@ -469,7 +464,7 @@ class ControllerNode(Node):
         self.output_law = OutputFeedbackLaw(fb, enabled=bool(p["enabled"]), v_max=float(p["v_max"]),
                                             prefetch=self._prefetch)
         self.sensor_reader = SensorReader(fb.sensors.channel_names)
-        if subscribe:  # a plant in this process hands the samples to answer_sample (plant_controller)
+        if subscribe:  # a plant in this process hands the samples to answer (plant_controller)
             # every sample, in order: the filter's recursion must see each one (a late answer misses its slot,
             # a skipped sample restarts the estimate)
             self.create_subscription(JointState, topics.SENSORS.name, self._on_sensors, STATE_QOS)

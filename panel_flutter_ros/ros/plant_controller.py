@@ -38,7 +38,7 @@ def build(namespace: str = "/panel", plant_overrides: object = None, controller_
     except BaseException:
         controller.destroy_node()
         raise
-    plant.attach_controller(controller.answer_sample)
+    plant.attach_controller(controller.answer)
     plant.start()
     return [controller, plant]
 
