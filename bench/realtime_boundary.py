@@ -86,6 +86,7 @@ def run(name: str, args: argparse.Namespace, domain: int) -> dict:
     from rclpy.executors import SingleThreadedExecutor
 
     from panel_flutter_ros.interfaces.levels import Level
+    from panel_flutter_ros.interfaces.topics import status_name
     from panel_flutter_ros.ros.qos import DIAG_QOS, LATCHED_QOS
 
     dep = DEPLOYMENTS[name]
@@ -109,11 +110,11 @@ def run(name: str, args: argparse.Namespace, domain: int) -> dict:
         for st in msg.status:
             kv = {k.key: k.value for k in st.values}
             with lock:
-                if st.name == "/panel/plant":
+                if st.name == status_name("/panel/plant"):
                     seen["plant"] = kv
                     if kv.get("diverged") == "True" and seen["held"] is None:
                         seen["held"] = float(kv.get("diverged_lambda", kv.get("lambda", "nan")))
-                elif st.name == "/panel/monitor":
+                elif st.name == status_name("/panel/monitor"):
                     seen["monitor_note"] = kv.get("controller", "")
 
     def on_warning(msg: DiagnosticStatus) -> None:

@@ -245,6 +245,20 @@ def test_damping_and_coalescence_criteria():
     assert w2.update(_est(90.0, lam=0.0, zeta=(0.0, 0.0))) is None
 
 
+def test_pair_criteria_off_in_a_verified_closed_loop():
+    """Under feedback close frequencies and a small two-lowest-mode angle are no flutter sign (measured: two
+    well-damped closed-loop modes 0.5 % apart); damping and amplitude still decide."""
+    w = WarningLogic("sensors")
+    w.use_pair_criteria = False
+    close = _est(5.0, f=(249.2, 250.5), zeta=(0.07, 0.10), estimator="sensors")
+    assert w.update(close) is None and w.level == Level.OK
+    assert w.update(_est(5.0, f=(249.2, 250.5), zeta=(-0.02, 0.1), estimator="sensors")).new == Level.ERROR
+    assert "a mode is growing" in w.reason and "coalesced" not in w.reason and "angle" not in w.reason
+    w.use_pair_criteria = True
+    w2 = WarningLogic("sensors")
+    assert w2.update(close).new == Level.ERROR and "coalesced" in w2.reason
+
+
 def test_margin_criterion_only_with_use_margin():
     th = Thresholds(warn_margin=0.25, error_margin=0.10)
     w_model = WarningLogic("model", th, use_margin=True)

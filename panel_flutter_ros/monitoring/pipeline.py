@@ -415,7 +415,7 @@ class MonitorPipeline:
             # boundary: the safe side) stays in use; the measured estimators judge the controlled panel
             self.design, self._closed, self.verdict = design, None, None
             for lg in self.logic.values():
-                lg.use_angle = True
+                lg.use_pair_criteria = True
             est.set_loop(None)
             self._note(f"open loop model: output feedback ({design.feedback}, sensors {design.sensors}) is not "
                        "verified by the monitor (conservative)", out)
@@ -423,7 +423,7 @@ class MonitorPipeline:
         if design is None or not design.active or not self.settings["follow_controller"]:
             self.design, self._closed, self.verdict = None, None, None
             for lg in self.logic.values():
-                lg.use_angle = True
+                lg.use_pair_criteria = True
             why = ("controller disabled" if design is not None and not design.enabled
                    else "follow_controller = false" if design is not None else "no controller design")
             est.set_loop(None)
@@ -456,12 +456,13 @@ class MonitorPipeline:
                                     controller_period=d.controller_period)
         changed = self.verdict is None or v.state != self.verdict.state
         self.verdict = v
-        # in a closed loop the critical mode crosses alone: the data estimator's two-lowest-mode angle says
-        # nothing, and the model's critical-mode angle is a damping measure whose distance from the boundary
-        # depends on the design; the margin to the boundary computed here, the damping ratios and the
+        # in a closed loop the critical mode crosses alone: the two lowest modes' angle and frequency spacing say
+        # nothing (measured at lambda 400 in real time: the sensors' two lowest closed-loop modes 0.5 % apart
+        # with 7-10 % damping), and the model's critical-mode angle is a damping measure whose distance from
+        # the boundary depends on the design; the margin to the boundary computed here, the damping ratios and the
         # measured amplitude decide (docs/monitoring.md)
         for lg in self.logic.values():
-            lg.use_angle = v.state != "closed"
+            lg.use_pair_criteria = v.state != "closed"
         est = self.model_estimator
         if v.state == "closed":
             if est.loop is not self._closed:

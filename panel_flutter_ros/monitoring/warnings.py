@@ -157,9 +157,10 @@ class WarningLogic:
             raise ValueError(f"persistence must be >= 1 update, got {persistence}")
         self.persistence = int(persistence)
         self._raise_count = 0
-        #: apply the angle criteria (the data estimator's two-lowest-mode angle says nothing about a closed
-        #: loop, whose critical mode crosses alone: there its damping and the measured amplitude decide)
-        self.use_angle = True
+        #: apply the criteria on the two lowest modes, angle and frequency coalescence (they say nothing about a
+        #: closed loop, whose critical mode crosses alone and whose modes may sit close without any flutter:
+        #: there the margin, the damping and the measured amplitude decide)
+        self.use_pair_criteria = True
         self.level = Level.OK
         self.reason = "no estimate yet"
         self.last: ModalEstimate | None = None
@@ -192,7 +193,7 @@ class WarningLogic:
         past_min = (prev >= Level.WARN and math.isfinite(est.lam) and math.isfinite(self._lam_at_min)
                     and est.lam > self._lam_at_min + th.branch_tolerance * max(1.0, abs(self._lam_at_min)))
         for lvl, thr in ((Level.WARN, th.warn_angle), (Level.ERROR, th.error_angle)):
-            if not self.use_angle:
+            if not self.use_pair_criteria:
                 break
             if a < thr:
                 out[lvl].append(f"angle {a:.1f} deg below the {lvl.name} threshold {thr:g} deg")
@@ -225,7 +226,7 @@ class WarningLogic:
             out[Level.ERROR].append("the measured state is frozen (identical samples: the plant holds after a "
                                     "divergence)")
         sep = est.frequency_separation
-        if th.coalescence_separation > 0:
+        if th.coalescence_separation > 0 and self.use_pair_criteria:
             if sep < th.coalescence_separation:
                 out[Level.ERROR].append(f"the two lowest modes have coalesced: {est.frequencies_hz[0]:.1f} and "
                                         f"{est.frequencies_hz[1]:.1f} Hz are {100 * sep:.1f} % apart "
