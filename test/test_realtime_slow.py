@@ -36,3 +36,7 @@ def test_default_deployment_holds_its_predicted_boundary_in_real_time():
     err = next((lam for lv, lam, _ in r["warnings"] if lv == 2), None)
     assert warn is not None and err is not None and math.isfinite(err), r["warnings"]
     assert warn < err < r["observed_lambda"], r["warnings"]
+    assert r["loop_verdict_at_ramp"].startswith("closed loop"), r["loop_verdict_at_ramp"]
+    # never OK while the panel flutters or is held diverged
+    assert r["warnings"][-1][0] >= 2, r["warnings"]
+    assert all(lv != 0 for lv, lam, _ in r["warnings"] if lam >= r["observed_lambda"]), r["warnings"]
