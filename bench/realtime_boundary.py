@@ -139,6 +139,17 @@ def run(name: str, args: argparse.Namespace, domain: int) -> dict:
             time.sleep(0.2)
         out["loop_verdict_at_ramp"] = seen["monitor_note"]
         time.sleep(args.settle)
+        if args.steady > 0:  # false alarms: lambda held, every warning change after the settling is one
+            with lock:
+                n0, level0 = len(seen["warnings"]), (seen["warnings"][-1][0] if seen["warnings"] else None)
+            t_end = time.monotonic() + args.steady
+            while time.monotonic() < t_end and not any(p.poll() is not None for p in procs):
+                time.sleep(0.5)
+            with lock:
+                out["steady"] = {"lambda": args.start, "seconds": args.steady, "level_at_start": level0,
+                                 "changes": list(seen["warnings"][n0:]), "plant": dict(seen["plant"]),
+                                 "loop_verdict_at_end": seen["monitor_note"]}
+            return out
         cli = node.create_client(SetParameters, "/panel/plant/set_parameters")
         assert cli.wait_for_service(timeout_sec=20)
         req = SetParameters.Request(parameters=[Parameter(name="lambda_rate", value=ParameterValue(
@@ -198,8 +209,23 @@ def main() -> int:
     ap.add_argument("--max", type=float, default=1300.0)
     ap.add_argument("--settle", type=float, default=3.0, help="seconds at the start lambda before the ramp")
     ap.add_argument("--domain-id", type=int, default=65)
+    ap.add_argument("--steady", type=float, default=0.0,
+                    help="instead of the ramp: hold lambda at --start for this many seconds and count the warnings "
+                         "(false alarms)")
     args = ap.parse_args()
     rows = [run(name, args, args.domain_id + i) for i, name in enumerate(args.deployments)]
+    if args.steady > 0:
+        print("| deployment | lambda | wall seconds held | level after settling | warning changes | state rate [Hz] | "
+              "late slots | loop verdict at the end |")
+        print("|---|---|---|---|---|---|---|---|")
+        names = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE", None: "none"}
+        for r in rows:
+            st, kv = r["steady"], r["steady"]["plant"]
+            changes = ", ".join(f"{names[lv]} ({msg[:60]})" for lv, _, msg in st["changes"]) or "0"
+            print(f"| {r['deployment']} | {st['lambda']:g} | {st['seconds']:g} | {names[st['level_at_start']]} | "
+                  f"{changes} | {kv.get('state_rate_hz', 'n/a')} | {kv.get('slots_late', 'n/a')} of "
+                  f"{kv.get('slots_on_time', 'n/a')} on time | {st['loop_verdict_at_end'].split(':')[0]} |")
+        return 0
     print("| deployment | loop (N, d) | latency p50 / p99 [ms] | late slots | predicted on time | predicted for the "
           "measured delay | observed divergence | observed / predicted | monitor WARN / ERROR at lambda | "
           "monitor's loop verdict at the ramp start | last warning level |")
