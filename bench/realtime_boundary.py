@@ -187,6 +187,7 @@ def run(name: str, args: argparse.Namespace, domain: int) -> dict:
             except subprocess.TimeoutExpired:
                 p.kill()
         ex.shutdown()
+        th.join(timeout=10)  # a spinning thread alive at interpreter exit aborts it (std::terminate)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     slots = out["slots_late"] + out["slots_on_time"]
