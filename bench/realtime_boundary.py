@@ -86,6 +86,7 @@ def run(name: str, args: argparse.Namespace, domain: int) -> dict:
     from rclpy.executors import SingleThreadedExecutor
 
     from panel_flutter_ros.interfaces.levels import Level
+    from panel_flutter_ros.interfaces.topics import status_name
     from panel_flutter_ros.ros.qos import DIAG_QOS, LATCHED_QOS
 
     dep = DEPLOYMENTS[name]
@@ -109,11 +110,11 @@ def run(name: str, args: argparse.Namespace, domain: int) -> dict:
         for st in msg.status:
             kv = {k.key: k.value for k in st.values}
             with lock:
-                if st.name == "/panel/plant":
+                if st.name == status_name("/panel/plant"):
                     seen["plant"] = kv
                     if kv.get("diverged") == "True" and seen["held"] is None:
                         seen["held"] = float(kv.get("diverged_lambda", kv.get("lambda", "nan")))
-                elif st.name == "/panel/monitor":
+                elif st.name == status_name("/panel/monitor"):
                     seen["monitor_note"] = kv.get("controller", "")
 
     def on_warning(msg: DiagnosticStatus) -> None:
@@ -129,13 +130,26 @@ def run(name: str, args: argparse.Namespace, domain: int) -> dict:
     th.start()
     out = {"deployment": name, **dep["loop"], **dep["controller"]}
     try:
-        deadline = time.monotonic() + 180
-        while not seen["monitor_note"].startswith("closed loop"):
-            if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
-                raise RuntimeError(f"{name}: the monitor did not verify the closed loop ({seen['monitor_note']!r}); "
-                                   f"logs in {logs}")
+        # a loop the monitor cannot verify (states lost under load) is run anyway: the monitor then judges
+        # against the open loop, which is what this bench checks it says
+        deadline = time.monotonic() + 90
+        while not seen["monitor_note"].startswith("closed loop") and time.monotonic() < deadline:
+            if any(p.poll() is not None for p in procs):
+                raise RuntimeError(f"{name}: a node exited during start-up; logs in {logs}")
             time.sleep(0.2)
+        out["loop_verdict_at_ramp"] = seen["monitor_note"]
         time.sleep(args.settle)
+        if args.steady > 0:  # false alarms: lambda held, every warning change after the settling is one
+            with lock:
+                n0, level0 = len(seen["warnings"]), (seen["warnings"][-1][0] if seen["warnings"] else None)
+            t_end = time.monotonic() + args.steady
+            while time.monotonic() < t_end and not any(p.poll() is not None for p in procs):
+                time.sleep(0.5)
+            with lock:
+                out["steady"] = {"lambda": args.start, "seconds": args.steady, "level_at_start": level0,
+                                 "changes": list(seen["warnings"][n0:]), "plant": dict(seen["plant"]),
+                                 "loop_verdict_at_end": seen["monitor_note"]}
+            return out
         cli = node.create_client(SetParameters, "/panel/plant/set_parameters")
         assert cli.wait_for_service(timeout_sec=20)
         req = SetParameters.Request(parameters=[Parameter(name="lambda_rate", value=ParameterValue(
@@ -173,6 +187,7 @@ def run(name: str, args: argparse.Namespace, domain: int) -> dict:
             except subprocess.TimeoutExpired:
                 p.kill()
         ex.shutdown()
+        th.join(timeout=10)  # a spinning thread alive at interpreter exit aborts it (std::terminate)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     slots = out["slots_late"] + out["slots_on_time"]
@@ -195,22 +210,41 @@ def main() -> int:
     ap.add_argument("--max", type=float, default=1300.0)
     ap.add_argument("--settle", type=float, default=3.0, help="seconds at the start lambda before the ramp")
     ap.add_argument("--domain-id", type=int, default=65)
+    ap.add_argument("--steady", type=float, default=0.0,
+                    help="instead of the ramp: hold lambda at --start for this many seconds and count the warnings "
+                         "(false alarms)")
     args = ap.parse_args()
     rows = [run(name, args, args.domain_id + i) for i, name in enumerate(args.deployments)]
+    if args.steady > 0:
+        print("| deployment | lambda | wall seconds held | level after settling | warning changes | state rate [Hz] | "
+              "late slots | loop verdict at the end |")
+        print("|---|---|---|---|---|---|---|---|")
+        names = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE", None: "none"}
+        for r in rows:
+            st, kv = r["steady"], r["steady"]["plant"]
+            changes = ", ".join(f"{names[lv]} ({msg[:60]})" for lv, _, msg in st["changes"]) or "0"
+            print(f"| {r['deployment']} | {st['lambda']:g} | {st['seconds']:g} | {names[st['level_at_start']]} | "
+                  f"{changes} | {kv.get('state_rate_hz', 'n/a')} | {kv.get('slots_late', 'n/a')} of "
+                  f"{kv.get('slots_on_time', 'n/a')} on time | {st['loop_verdict_at_end'].split(':')[0]} |")
+        return 0
     print("| deployment | loop (N, d) | latency p50 / p99 [ms] | late slots | predicted on time | predicted for the "
-          "measured delay | observed divergence | observed / predicted | monitor WARN / ERROR at lambda |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "measured delay | observed divergence | observed / predicted | monitor WARN / ERROR at lambda | "
+          "monitor's loop verdict at the ramp start | last warning level |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         pred = r["predicted_measured_delay"] if r["predicted_measured_delay"] is not None else r["predicted_on_time"]
         obs = r["observed_lambda"]
         ratio = obs / pred if obs and pred else math.nan
         warn = next((lam for lv, lam, _ in r["warnings"] if lv == 1), None)
         err = next((lam for lv, lam, _ in r["warnings"] if lv == 2), None)
+        levels = [lv for lv, _, _ in r["startup_warnings"] + r["warnings"]]
+        last = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}.get(levels[-1], levels[-1]) if levels else "none"
         print(f"| {r['deployment']} | {r['controller_period_samples']}, {r['delay_samples']} | "
               f"{r['command_latency_p50_ms']:.2f} / {r['command_latency_p99_ms']:.2f} | "
               f"{100 * r['late_fraction']:.1f} % | "
               f"{r['predicted_on_time']:.1f} | {r['predicted_measured_delay'] or float('nan'):.1f} | "
-              f"{obs if obs is None else round(obs, 1)} | {ratio:.3f} | {warn} / {err} |")
+              f"{obs if obs is None else round(obs, 1)} | {ratio:.3f} | {warn} / {err} | "
+              f"{r['loop_verdict_at_ramp'].split(':')[0]} | {last} |")
     return 0
 
 
