@@ -169,11 +169,13 @@ def test_link_cut_between_plant_and_monitor_controller_fails_safe_and_recovers(t
         events = {h: tmp_path / f"observer_{h}.jsonl" for h in "ab"}
         obs_py = tmp_path / "observer.py"
         obs_py.write_text(OBSERVER)
-        plant = start("plant", logs["plant"], B_IP, None, "-p", "lambda:=300.0")
+        # no sensor channels: the link is under test, and they would double the monitor's 2 kHz intake
+        plant = start("plant", logs["plant"], B_IP, None, "-p", "lambda:=300.0", "-p", "sensors.layout:=none")
         ctl = start("controller", logs["controller"], A_IP, b_pid, "-p", "predict_boundary:=false")
         # the link is under test, not the estimation: the model estimator alone keeps the monitor light (on a
         # loaded 2-core machine the data estimator's 2 kHz identification can lag, which is STALE too)
-        mon = start("monitor", logs["monitor"], A_IP, b_pid, "-p", "data.enabled:=false")
+        mon = start("monitor", logs["monitor"], A_IP, b_pid, "-p", "data.enabled:=false",
+                    "-p", "sensors.enabled:=false")
         obs_a = subprocess.Popen([sys.executable, str(obs_py), str(events["a"]), "observer_a"], cwd=REPO,
                                  env=env_for(B_IP), stdout=logs["observer_a"].open("w"), stderr=subprocess.STDOUT)
         obs_b = subprocess.Popen(["nsenter", "-t", str(b_pid), "-n", sys.executable, str(obs_py), str(events["b"]),
