@@ -16,6 +16,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config/panels", glob("config/panels/*.yaml")),
         (f"share/{PACKAGE}/config/params", glob("config/params/*.yaml")),
+        (f"share/{PACKAGE}/config/sros2", glob("config/sros2/*.xml")),
         (f"share/{PACKAGE}/config/sensors", glob("config/sensors/*.yaml")),
         (f"share/{PACKAGE}/config/foxglove", glob("config/foxglove/*.json")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
@@ -32,6 +33,7 @@ setup(
             "ros-diagnostic-msgs",
             "ros-rosgraph-msgs",
             "ros-std-srvs",
+            "ros-service-msgs",  # service introspection events (ros/authority.py: callers logged)
             "ros-rmw-fastrtps-cpp",
         ],
         "test": ["pytest>=7", "pytest-timeout>=2", "ruff", "slycot", "websockets>=12", "protobuf>=4"],
@@ -50,12 +52,12 @@ setup(
     entry_points={
         "console_scripts": [
             "panel-flutter = panel_flutter_ros.cli.main:main",
-            "plant = panel_flutter_ros.ros.plant:main",
-            "monitor = panel_flutter_ros.ros.monitor:main",
-            "controller = panel_flutter_ros.ros.controller:main",
-            "plant_controller = panel_flutter_ros.ros.plant_controller:main",
-            "recorder = panel_flutter_ros.ros.recorder:main",
-            "foxglove_bridge = panel_flutter_ros.ros.foxglove_bridge:main",
+            "plant = panel_flutter_ros.ros.entry:plant",
+            "monitor = panel_flutter_ros.ros.entry:monitor",
+            "controller = panel_flutter_ros.ros.entry:controller",
+            "plant_controller = panel_flutter_ros.ros.entry:plant_controller",
+            "recorder = panel_flutter_ros.ros.entry:recorder",
+            "foxglove_bridge = panel_flutter_ros.ros.entry:foxglove_bridge",
         ],
     },
 )

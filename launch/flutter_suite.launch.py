@@ -31,6 +31,12 @@ Arguments (``ros2 launch panel_flutter_ros flutter_suite.launch.py --show-args``
 One time base per run, never mixed: realtime -> ROS time everywhere (plant time_base ros);
 lockstep / fast (or realtime with use_sim_time:=true) -> the plant's simulation time everywhere,
 its clock on clock_topic and use_sim_time on the other nodes.
+
+Each process runs in its SROS2 enclave /panel_flutter_ros/<executable> (config/sros2/policy.xml;
+plant_controller: one enclave for both nodes): with ROS_SECURITY_KEYSTORE, ROS_SECURITY_ENABLE=true
+and ROS_SECURITY_STRATEGY=Enforce on a ROS 2 installation whose DDS has security, the middleware
+enforces who may publish what (docs/safety.md). Protections (command_timeout, divergence_limit,
+lambda_max, thresholds ...) are read-only at run time: set them here, in the params_file.
 """
 
 from launch import LaunchDescription  # noqa: I001 (launch/ in the repository is not this package)
@@ -93,7 +99,8 @@ def _suite(context, *args, **kwargs) -> list[Node]:
             namespace=namespace,
             parameters=[*files, overlay, time_params],
             remappings=remappings,
-            arguments=["--ros-args", "--log-level", log_level],
+            # SROS2 enclave (config/sros2/policy.xml); ignored unless ROS_SECURITY_ENABLE=true
+            arguments=["--ros-args", "--log-level", log_level, "--enclave", f"/{PACKAGE}/{executable}"],
             output="screen",
             emulate_tty=True,
         )

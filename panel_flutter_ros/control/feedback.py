@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..interfaces.design import DesignSummary
+from ..model.bounds import MAX_DISPLACEMENT
 from ..model.panel import PanelModel
 from ..settings import Setting
 from .actuators import actuator_layout, parse_layout
@@ -52,7 +53,16 @@ DESIGN_SETTINGS = ("q", "r", "lambda_design", "actuators", "weighting", "modes",
 
 
 def controller_settings(model: PanelModel, lambda_coalescence: float | None) -> dict[str, Setting]:
-    """The controller's settings; defaults from the panel (design point 0.8 x the coalescence boundary)."""
+    """The controller's settings; defaults from the panel (design point 0.8 x the coalescence boundary).
+
+    Read-only (a peer cannot change them at run time): the fail-safes ``v_max``, ``state_timeout``
+    and ``max_displacement`` (states beyond that scale are rejected), the patch layout (hardware; a
+    layout the plant does not have would make it reject every command) and the loop timing the
+    plant fixes at start (``controller_period_samples``, ``delay_samples``: a design for another
+    delay than the plant applies can destabilize the loop). The design's tuning (``q``, ``r``,
+    ``lambda_design``, ``modes``, ``weighting``, ``sample_time``) and ``enabled`` stay settable:
+    every change is designed and published (controller/design).
+    """
     cfg = model.config
     acts = cfg.piezo.actuators
     acts = acts if isinstance(acts, str) else ",".join(str(int(e)) for e in acts)
@@ -72,16 +82,19 @@ def controller_settings(model: PanelModel, lambda_coalescence: float | None) -> 
                                "(discrete-time design on the exact ZOH model); 0 = continuous-time design "
                                "(analysis only: no delay, every state answered)", "s", lo=0.0),
         "controller_period_samples": Setting(1, "the controller acts on every N-th state (stamps multiple of N "
-                                             "sample_time); must match the plant", lo=1, hi=10_000),
+                                             "sample_time); must match the plant (read-only there): set at start",
+                                             lo=1, hi=10_000, read_only=True),
         "delay_samples": Setting(DEFAULT_DELAY_SAMPLES, "controller periods between a state and the slot where the "
                                  "plant applies its command (the latency budget); the design compensates it; must "
-                                 "match the plant", lo=0, hi=256),
+                                 "match the plant (read-only there): set at start", lo=0, hi=256, read_only=True),
         "weighting": Setting("identity", "state weighting", choices=("identity", "energy")),
         "actuators": Setting(acts, "piezo patch layout: all, end, interior or element numbers such as '1,2,13' "
-                             "or '1-4 13-16' (must match the plant)"),
-        "v_max": Setting(float(cfg.piezo.v_max), "saturation voltage (at most the panel's piezo.v_max)", "V",
-                         lo=0.0, lo_open=True, hi=float(cfg.piezo.v_max)),
-        "state_timeout": Setting(0.05, "state older than this (wall clock): zero volts", "s", lo=0.0, lo_open=True),
+                             "or '1-4 13-16' (must match the plant; hardware: set at start)", read_only=True),
+        "v_max": Setting(float(cfg.piezo.v_max), "saturation voltage (at most the panel's piezo.v_max); set at "
+                         "start", "V", lo=0.0, lo_open=True, hi=float(cfg.piezo.v_max), read_only=True),
+        "state_timeout": Setting(0.05, "state older than this (wall clock): zero volts (fail-safe); set at start",
+                                 "s", lo=0.0, lo_open=True, read_only=True),
+        "max_displacement": MAX_DISPLACEMENT,
         "predict_boundary": Setting(True, "compute the closed-loop stability boundary of each design "
                                     "(background, seconds)"),
     }

@@ -218,15 +218,22 @@ class SensorReader(JointReader):
     """Validates ``sensors`` JointState messages against the channel names of a description (or a list).
 
     Rejections as :class:`~.state.JointReader` (kinds ``length``, ``names``, ``nonfinite``,
-    ``stamp``): a sample with a missing, extra or unknown channel name, a wrong number of values, or
-    a NaN/inf is counted and ignored.
+    ``range``, ``stamp``): a sample with a missing, extra or unknown channel name, a wrong number of
+    values, a NaN/inf or (with ``bounds``, e.g. :func:`panel_flutter_ros.model.bounds.sensor_bounds`)
+    a value no panel can produce is counted and ignored.
     """
 
     what = "channel"
 
-    def __init__(self, channels: SensorDescription | list[str], resync_after: int = 20):
+    def __init__(self, channels: SensorDescription | list[str], resync_after: int = 20,
+                 bounds: np.ndarray | None = None, units: list[str] | None = None):
         names = channels.channel_names if isinstance(channels, SensorDescription) else list(channels)
-        super().__init__(names, ("position",), resync_after)
+        super().__init__(names, ("position",), resync_after, bounds)
+        self.units = (list(channels.units) if isinstance(channels, SensorDescription) and units is None
+                      else list(units or []))
+
+    def _entry(self, i: int) -> tuple[str, str]:
+        return self.labels[i], (self.units[i] if i < len(self.units) else "")
 
     def _length_error(self, msg: Any) -> str:
         return (f"wrong length: {len(msg.name)} names, {len(msg.position)} values (expected the {self.n} "

@@ -17,11 +17,15 @@ from typing import Any
 
 import numpy as np
 
+from ..analysis.flutter import default_lambda_max
 from ..interfaces.design import DesignSummary
 from ..interfaces.flight import FlightSample
 from ..interfaces.levels import Level
 from ..interfaces.sensors import SensorDescription
+from ..interfaces.state import LossCounter
+from ..model.bounds import sensor_bounds, state_bounds
 from ..model.panel import PanelModel
+from .inputs import flight_problem
 from .pipeline import MonitorPipeline, PipelineOutput, Update, WarningChange
 
 __all__ = ["EvaluationError", "RecordedRun", "align_stream", "compare_transitions", "evaluate_run", "state_losses"]
@@ -111,22 +115,16 @@ class RecordedRun:
 
 
 def state_losses(t_ns: np.ndarray, restarts: Sequence[int] = ()) -> dict[str, Any]:
-    """States missing from a stream of a fixed-period source: the period is the most common stamp step;
-    every larger step counts ``step / period - 1`` missing states (per restarted segment)."""
+    """States missing from a stream of a fixed-period source (:class:`~..interfaces.state.LossCounter`,
+    the counter the recorder and the live monitor use): ``restarts`` are positions where a new segment
+    starts. Keys: period_s, received, missing, gaps, largest_gap_s, expected, loss_fraction ..."""
+    counter = LossCounter()
     t = np.asarray(t_ns, dtype=np.int64)
-    if len(t) < 3:
-        return {"period_s": None, "missing": 0, "gaps": 0, "largest_gap_s": 0.0, "expected": len(t)}
-    cuts = sorted({0, len(t), *restarts})
-    steps = np.concatenate([np.diff(t[a:b]) for a, b in itertools.pairwise(cuts) if b - a > 1])
-    steps = steps[steps > 0]
-    vals, counts = np.unique(steps, return_counts=True)
-    period = int(vals[np.argmax(counts)])
-    k = np.rint(steps / period).astype(np.int64) - 1
-    k[k < 0] = 0
-    missing = int(k.sum())
-    return {"period_s": period * 1e-9, "missing": missing, "gaps": int(np.count_nonzero(k)),
-            "largest_gap_s": float(steps.max() * 1e-9) if len(steps) else 0.0,
-            "expected": int(len(t) + missing)}
+    cuts = sorted({0, len(t), *(int(r) for r in restarts if 0 <= r <= len(t))})
+    for a, b in itertools.pairwise(cuts):
+        counter.restart()
+        counter.add_many(t[a:b])
+    return counter.as_dict()
 
 
 @dataclass
@@ -153,27 +151,41 @@ def run_pipeline(run: RecordedRun, model: PanelModel, settings: Mapping[str, Any
     out = PipelineOutput()
     pos = spos = 0
     n, ns = len(run.t_ns), len(run.sensor_t_ns)
+    # the live monitor's input range checks: states and sensor samples beyond the physical bounds and
+    # impossible flight conditions never reach its pipeline
+    s = pipe.settings
+    max_displacement = float(s["max_displacement"])
+    bounds = state_bounds(model, max_displacement)
+    in_range = np.all(np.abs(run.X) <= bounds, axis=1) if n else np.zeros(0, bool)
+    lam_max = float(s["lambda_max"]) if float(s["lambda_max"]) > 0 else default_lambda_max(model)
+    y_bounds: list[np.ndarray | None] = [None]  # of the sensor description in effect
 
     def feed_to(end: int, send: int) -> None:
         nonlocal pos, spos
         while pos < end or spos < send:
             e, se = min(end, pos + block), min(send, spos + block)
             if e > pos:
-                pipe.feed(run.t_ns[pos:e], run.X[pos:e])
+                ok = in_range[pos:e]
+                pipe.feed(run.t_ns[pos:e][ok], run.X[pos:e][ok])
             if se > spos:
-                pipe.feed_sensors(run.sensor_t_ns[spos:se], run.sensor_y[spos:se])
+                y = run.sensor_y[spos:se]
+                ok = (np.ones(len(y), bool) if y_bounds[0] is None or y.shape[1] != len(y_bounds[0])
+                      else np.all(np.abs(y) <= y_bounds[0], axis=1))
+                pipe.feed_sensors(run.sensor_t_ns[spos:se][ok], y[ok])
             pos, spos = e, se
             out.extend(pipe.process())
 
     for at, sat, kind, payload in run.events:
         feed_to(min(at, n), min(sat, ns))
         if kind == "flight":
-            pipe.add_flight(payload)
+            if flight_problem(model, payload.q_pa, lam_max) is None:
+                pipe.add_flight(payload)
         elif kind == "applied":
             pipe.add_applied(payload)
         elif kind == "design":
             pipe.set_design(payload)
         elif kind == "sensors":
+            y_bounds[0] = None if payload is None else sensor_bounds(model, payload.kinds, max_displacement)
             pipe.set_sensors(payload)
         elif kind == "restart":
             pipe.restart()

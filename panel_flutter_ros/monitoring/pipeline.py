@@ -3,8 +3,11 @@
 Inputs, in the order they were received:
 
 * states — accepted, non-duplicate samples ``(stamp [ns], [W; W'])`` (:meth:`MonitorPipeline.feed`);
+  the states missing between them are counted exactly (:attr:`MonitorPipeline.losses`, a
+  :class:`~panel_flutter_ros.interfaces.state.LossCounter`; new gaps in ``PipelineOutput.losses``);
 * sensor samples — accepted, non-duplicate samples ``(stamp [ns], channels [SI])`` of the ``sensors``
-  topic (:meth:`MonitorPipeline.feed_sensors`) and the sensors' description
+  topic (:meth:`MonitorPipeline.feed_sensors`; missing samples counted likewise in
+  :attr:`MonitorPipeline.sensor_losses`) and the sensors' description
   (:meth:`MonitorPipeline.set_sensors`), for the output-only ``sensors`` estimator;
 * flight-condition samples — dynamic pressure q [Pa] stamped with the sim time from which it
   holds (:meth:`MonitorPipeline.add_flight`); the lambda of a state is that of the last sample
@@ -45,6 +48,7 @@ from ..interfaces.design import DesignSummary
 from ..interfaces.flight import FlightSample, FlightTimeline
 from ..interfaces.levels import Level
 from ..interfaces.sensors import SensorDescription
+from ..interfaces.state import LossCounter
 from ..model.panel import PanelModel
 from ..model.sensors import SensorLayoutError, parse_layout, sensor_matrices
 from ..settings import check_values
@@ -99,6 +103,7 @@ class PipelineOutput:
     warnings: list[WarningChange] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     loops: list[str] = field(default_factory=list)  # loop switches, in words
+    losses: list[tuple[float, int]] = field(default_factory=list)  # (stamp [s], states missing right before it)
 
     def extend(self, other: PipelineOutput) -> None:
         self.updates += other.updates
@@ -106,6 +111,7 @@ class PipelineOutput:
         self.warnings += other.warnings
         self.notes += other.notes
         self.loops += other.loops
+        self.losses += other.losses
 
 
 def make_model_estimator(model: PanelModel, values: Mapping[str, Any]) -> ModelEstimator:
@@ -194,6 +200,9 @@ class MonitorPipeline:
         self._ts: list[int] = []  # buffered sensor samples not yet processed
         self._y: list[np.ndarray] = []
         self._events: list[tuple[int, int, str, Any]] = []  # (state position, sensor position, kind, payload)
+        self.losses = LossCounter()  # states missing from the stream, exactly (from the stamps)
+        self.sensor_losses = LossCounter()  # sensor samples missing from theirs
+        self._new_losses: list[tuple[float, int]] = []
         self.received = 0  # states fed
         self.processed = 0  # states processed
         self.sensors_received = 0  # sensor samples fed
@@ -228,6 +237,11 @@ class MonitorPipeline:
         self._t.extend(int(s) for s in stamps)
         self._x.extend(X)
         self.received += len(stamps)
+        for t in stamps.tolist():
+            k = self.losses.add(t)
+            if k:
+                self._new_losses.append((t * 1e-9, k))
+        del self._new_losses[:-1000]
 
     def feed_sensors(self, stamps_ns: np.ndarray | list[int], samples: np.ndarray) -> None:
         """Queue accepted sensor samples (stamps strictly increasing; ``samples`` (k, l) in the channel order
@@ -244,6 +258,7 @@ class MonitorPipeline:
         self._ts.extend(int(s) for s in stamps)
         self._y.extend(Y)
         self.sensors_received += len(stamps)
+        self.sensor_losses.add_many(stamps)
 
     def set_sensors(self, description: SensorDescription | None) -> None:
         """The sensors' description (None: no sensors) from this point of the streams on."""
@@ -299,6 +314,7 @@ class MonitorPipeline:
         """Run every state and sensor sample whose flight condition is known and that the other stream has
         reached (``final``: all buffered samples)."""
         out = PipelineOutput()
+        out.losses, self._new_losses = self._new_losses, []
         if not self._t and not self._ts and not self._events:
             return out
         n, ns = len(self._t), len(self._ts)

@@ -7,18 +7,20 @@ runs exactly what a default monitor runs.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import fields
 from typing import Any
 
 from ..analysis.orientation import METRICS
+from ..model.bounds import MAX_DISPLACEMENT
 from ..model.factory import PANEL_SETTINGS
 from ..settings import Setting
 from .sensor_estimator import ANGLES
 from .warnings import Thresholds
 
-__all__ = ["ESTIMATORS", "MONITOR_SETTINGS", "WARNING_SOURCES", "check_monitor_settings", "thresholds_from",
-           "warning_estimators"]
+__all__ = ["ESTIMATORS", "MONITOR_SETTINGS", "PROTECTIONS", "WARNING_SOURCES", "check_monitor_settings",
+           "thresholds_from", "warning_estimators"]
 
 ESTIMATORS = ("model", "data", "sensors")
 #: ``warning_source`` values and the estimators each combines (``both``: the model and the full-state data
@@ -131,7 +133,22 @@ MONITOR_SETTINGS: dict[str, Setting] = {
     "follow_controller": Setting(True, "analyse the closed loop of an enabled controller design (controller/design)"),
     "flight_timeout": Setting(1.0, "process states without a flight-condition sample covering them once the "
                               "state stream is this far ahead of the newest one", "s", lo=0.0, hi=60.0),
+    "lambda_max": Setting(-1.0, "flight conditions above this lambda are rejected as faults and reported (<= 0: "
+                          "the plant's default, 10x the two-mode estimate; set it to the plant's lambda_max)"),
+    "max_displacement": MAX_DISPLACEMENT,
 }
+
+#: what a peer must not switch off or blunt at run time (set at start, read-only afterwards): the warning
+#: thresholds and persistences, which estimators make the warning and how often they update, the frozen-plant
+#: detector, the input range checks, and what lets the monitor judge the closed loop instead of the open one
+#: (follow_controller and the closed-loop check: a check that always passes would raise the predicted boundary)
+PROTECTIONS = (*(f.name for f in fields(Thresholds)), "model.enabled", "data.enabled", "sensors.enabled",
+               "warning_source", "model.update_rate", "data.update_rate", "sensors.update_rate", "data.persistence",
+               "sensors.persistence", "frozen_samples", "lambda_max", "max_displacement", "follow_controller",
+               "closed_loop.window", "closed_loop.min_similarity", "closed_loop.max_lag", "closed_loop.hold")
+MONITOR_SETTINGS = {k: dataclasses.replace(s, read_only=True) if k in PROTECTIONS and not s.read_only else s
+                    for k, s in MONITOR_SETTINGS.items()}
+assert set(PROTECTIONS) <= set(MONITOR_SETTINGS), "every protection is a setting"
 
 _THRESHOLD_NAMES = tuple(f.name for f in fields(Thresholds))
 assert set(_THRESHOLD_NAMES) <= set(MONITOR_SETTINGS), "every threshold is a setting"

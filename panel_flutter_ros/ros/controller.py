@@ -25,7 +25,12 @@ Parameters are validated in the parameter callback (ranges, layout); a change th
 design is accepted at once and designed in the background — the old gain stays active until the
 new one is ready, then both are swapped atomically. A design that fails (e.g. the Riccati solver's
 reason) is reported on /diagnostics and /rosout and the parameters revert to the active design's.
-Service ``~/enable`` (std_srvs/SetBool) sets ``enabled``.
+Service ``~/enable`` (std_srvs/SetBool) sets ``enabled``; every call is logged with the calling node, as
+are ``ros2 param set`` callers. ``v_max``, ``state_timeout``, ``max_displacement`` and the patch layout
+are read-only at run time. Authority: ``state`` is used only from ``state_source`` (default ``plant``
+in the controller's namespace; the publisher of each message is checked) — a forged state stream
+would otherwise steer the real controller's commands; states beyond the physical bounds
+(:mod:`panel_flutter_ros.model.bounds`) are rejected.
 
 **Output feedback** (``feedback: lqg``, fixed at start; :mod:`panel_flutter_ros.control.output_feedback`):
 the controller then runs on the sensor channels only — it does not subscribe to ``state``. It subscribes
@@ -51,11 +56,12 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.subscription import MessageInfo
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool
 
-from ..analysis.flutter import coalescence_boundary
+from ..analysis.flutter import coalescence_boundary, default_lambda_max
 from ..control import ControllerDesign, closed_loop_boundary
 from ..control.delayed import DelayedGain, predict_delayed_boundary
 from ..control.feedback import (
@@ -86,17 +92,24 @@ from ..interfaces.flight import FlightTimeline
 from ..interfaces.levels import Level
 from ..interfaces.sensors import SensorDescription, SensorDescriptionError, SensorReader
 from ..interfaces.state import PlantSample, StateReader
+from ..model.bounds import sensor_bounds, state_bounds
 from ..model.factory import PANEL_SETTINGS, model_from_settings
+from ..monitoring.inputs import flight_problem
 from ..sim.turbulence import disturbance_matrix
+from .authority import CallerLog, SourceGate, audit_parameter_services, source_setting, subscribe_checked
 from .diagnostics import Diagnostics
-from .messages import command_msg, design_msg, flight_from_msg, sensor_description_from_msg
+from .messages import NonFiniteError, command_msg, design_msg, flight_from_msg, sensor_description_from_msg
 from .params import ParameterError, declare_params, overrides_list
 from .qos import COMMAND_QOS, LATCHED_QOS, LATEST_QOS, STATE_QOS
-from .runtime import BackgroundWorker, StartupError, log_startup_error, run_node
+from .runtime import BackgroundWorker, StartupError, log_startup, log_startup_error, run_node
 
 __all__ = ["ControllerNode", "main"]
 
 SAMPLE_TIME_RTOL = 1e-3  # measured state period versus sample_time: mismatch reported above this
+
+#: node-only settings beside the controller's ROS-free ones
+NODE_SETTINGS = {"state_source": source_setting("plant", "state (and, for output feedback, sensors, sensors/layout "
+                                                  "and dynamic_pressure)")}
 
 
 class ControllerNode(Node):
@@ -122,6 +135,8 @@ class ControllerNode(Node):
 
     def _init(self, subscribe_state: bool) -> None:
         panel = declare_params(self, PANEL_SETTINGS)
+        self._node_params = declare_params(self, NODE_SETTINGS)
+        log_startup(self, panel)
         self.model = model_from_settings(panel)
         self.labels = list(self.model.labels)
         self.n = self.model.n_dof
@@ -158,15 +173,20 @@ class ControllerNode(Node):
         self._period_count = 0
         self._period_reported = False
 
-        self.reader = StateReader(self.labels)
+        self.reader = StateReader(self.labels, bounds=state_bounds(self.model, float(p["max_displacement"])))
         self._pub_cmd = self.create_publisher(Float64MultiArray, topics.PIEZO_COMMAND.name, COMMAND_QOS)
         self._pub_design = self.create_publisher(String, topics.CONTROLLER_DESIGN.name, LATCHED_QOS)
+        self.diag = Diagnostics(self, hardware_id=topics.hardware_id(self.get_namespace(), self.model.config.name))
+        # inputs are used only from the configured node(s) (state_source: the plant's state, sensors,
+        # sensors/layout and dynamic_pressure; a forged stream would steer the commands)
+        self._gates: dict[str, SourceGate] = {}
         self._init_output_feedback(p, subscribe_state)
         # else a plant in this process calls answer() (plant_controller); output feedback needs no state
         if subscribe_state and self.output_law is None:
-            self.create_subscription(JointState, topics.STATE.name, self._on_state, LATEST_QOS)
-        self.create_service(SetBool, "~/enable", self._srv_enable)
-        self.diag = Diagnostics(self, hardware_id=topics.hardware_id(self.get_namespace(), self.model.config.name))
+            subscribe_checked(self, JointState, topics.STATE.name, self._on_state, LATEST_QOS,
+                              self._gate(topics.STATE.name))
+        srv_enable = self.create_service(SetBool, "~/enable", self._srv_enable)
+        self._callers = [CallerLog(self, srv_enable), *audit_parameter_services(self)]
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(min(0.05, 0.5 * float(p["state_timeout"])), self._on_watchdog,
                                            clock=steady)
@@ -211,14 +231,10 @@ class ControllerNode(Node):
             self._pool.submit(self._redesign, values)
         elif self.output_law is not None and any(k in changed for k in LQG_DESIGN_SETTINGS):
             self._pool.submit(self._redesign, dict(merged))
-        self.law.swap(enabled=bool(merged["enabled"]), v_max=float(merged["v_max"]))
+        # v_max and state_timeout are read-only: only ``enabled`` changes here
+        self.law.swap(enabled=bool(merged["enabled"]))
         if self.output_law is not None:
-            self.output_law.swap(enabled=bool(merged["enabled"]), v_max=float(merged["v_max"]))
-        if "state_timeout" in changed:
-            self._watchdog.cancel()
-            self.destroy_timer(self._watchdog)
-            self._watchdog = self.create_timer(min(0.05, 0.5 * float(merged["state_timeout"])), self._on_watchdog,
-                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.output_law.swap(enabled=bool(merged["enabled"]))
         if "enabled" in changed:
             self.get_logger().info(f"controller {'enabled' if merged['enabled'] else 'disabled'}")
         if "predict_boundary" in changed and merged["predict_boundary"]:
@@ -341,7 +357,35 @@ class ControllerNode(Node):
                 pass
 
     # ------------------------------------------------------------------ feedback
-    def _on_state(self, msg: JointState) -> None:
+    def _gate(self, topic: str) -> SourceGate:
+        """The publisher check of an input topic (accepted from ``state_source``), made once per topic."""
+        gate = self._gates.get(topic)
+        if gate is None:
+            gate = self._gates[topic] = SourceGate(
+                self, topic, self._node_params["state_source"], what=topic,
+                on_reject=lambda pub, n: self._on_foreign(topic, pub, n))
+        return gate
+
+    def _sources(self) -> str:
+        """Where the inputs are accepted from (diagnostics)."""
+        if not self._gates:
+            return "the plant in this process (no input topics)"
+        return next(iter(self._gates.values())).describe()
+
+    def _on_foreign(self, topic: str, publisher: str, count: int) -> None:
+        kind = "state" if topic == topics.STATE.name else "input"
+        self.diag.event(f"{kind}_wrong_source", f"{topic} from {publisher} ignored: accepted only from "
+                        f"{self._gates[topic].describe()} ({count} from it so far)", level=Level.ERROR)
+
+    def _mark_input(self) -> None:
+        """A valid input (state or sensor sample) arrived: feedback active (logged when it resumes)."""
+        now = time.monotonic()
+        if self._stale and self._last_state_wall is not None:
+            self.get_logger().info(f"input resumed after {now - self._last_state_wall:.3f} s without it: "
+                                   "feedback active", throttle_duration_sec=1.0)
+        self._last_state_wall = now
+
+    def _on_state(self, msg: JointState, info: MessageInfo | None) -> None:
         t0 = time.perf_counter()
         s = self.reader.parse(msg)
         if s is None:
@@ -365,18 +409,14 @@ class ControllerNode(Node):
 
     def _answer(self, t_ns: int, x: np.ndarray, t0: float) -> np.ndarray | None:
         self._track_period(t_ns)
-        self._last_state_wall = time.monotonic()
+        self._mark_input()
         self._stale = False
         u = self.law.command(x, t_ns)
         if u is None:  # not a controller sample (the controller acts on every N-th state)
             return None
-        try:
-            self._pub_cmd.publish(command_msg(PiezoCommand(u, t_ns)))
-        except Exception:
-            if self.context.ok():
-                raise
-            return None  # SIGINT shut the context down under this callback: the normal way out
-        self.commands += 1
+        u = self._publish_command(u, t_ns)
+        if u is None:
+            return None
         self._compute_us = 0.9 * self._compute_us + 0.1 * (time.perf_counter() - t0) * 1e6
         return u
 
@@ -424,6 +464,10 @@ class ControllerNode(Node):
                          saturations=law.saturations, nonfinite_commands=law.nonfinite,
                          lambda_cr_open=self.lambda_cr_open, lambda_cr_closed=closed, prediction=status,
                          states_accepted=self.reader.accepted, states_rejected=self.reader.rejected,
+                         state_source=self._sources(),
+                         inputs_wrong_source=sum(g.rejected_total for g in self._gates.values()),
+                         inputs_wrong_source_by_publisher="; ".join(
+                             f"{t}: {g.summary()}" for t, g in self._gates.items() if g.rejected_total) or "none",
                          compute_us=self._compute_us)
         self._output_diagnostics()
         if self.output_law is not None and self._sensor_problem:
@@ -463,13 +507,19 @@ class ControllerNode(Node):
         self._design_values = {k: p[k] for k in LQG_DESIGN_SETTINGS}
         self.output_law = OutputFeedbackLaw(fb, enabled=bool(p["enabled"]), v_max=float(p["v_max"]),
                                             prefetch=self._prefetch)
-        self.sensor_reader = SensorReader(fb.sensors.channel_names)
+        layout = fb.sensors.layout
+        self.sensor_reader = SensorReader(layout.channel_names, units=layout.units,
+                                          bounds=sensor_bounds(self.model, layout.kinds, float(p["max_displacement"])))
+        self._lambda_max = default_lambda_max(self.model)
         if subscribe:  # a plant in this process hands the samples to answer (plant_controller)
             # every sample, in order: the filter's recursion must see each one (a late answer misses its slot,
             # a skipped sample restarts the estimate)
-            self.create_subscription(JointState, topics.SENSORS.name, self._on_sensors, STATE_QOS)
-        self.create_subscription(String, topics.SENSOR_LAYOUT.name, self._on_sensor_layout, LATCHED_QOS)
-        self.create_subscription(FluidPressure, topics.DYNAMIC_PRESSURE.name, self._on_flight, STATE_QOS)
+            subscribe_checked(self, JointState, topics.SENSORS.name, self._on_sensors, STATE_QOS,
+                              self._gate(topics.SENSORS.name))
+        subscribe_checked(self, String, topics.SENSOR_LAYOUT.name, self._on_sensor_layout, LATCHED_QOS,
+                          self._gate(topics.SENSOR_LAYOUT.name))
+        subscribe_checked(self, FluidPressure, topics.DYNAMIC_PRESSURE.name, self._on_flight, STATE_QOS,
+                          self._gate(topics.DYNAMIC_PRESSURE.name))
 
     def _prefetch(self, fb: OutputFeedback, lam: float) -> None:
         """Prepare the neighbouring grid designs of a scheduled filter in the background (same designs as on demand)."""
@@ -482,16 +532,17 @@ class ControllerNode(Node):
     def _lambda_of_q(self, q_pa: float) -> float:
         return self.model.aero.parameter_from_q(q_pa) if math.isfinite(q_pa) else math.nan
 
-    def _on_flight(self, msg: FluidPressure) -> None:
+    def _on_flight(self, msg: FluidPressure, info: MessageInfo | None) -> None:
         sample = flight_from_msg(msg)
-        if not math.isfinite(sample.q_pa) or sample.q_pa < 0:
-            self.diag.event("bad_flight_condition", f"dynamic_pressure q = {sample.q_pa!r} Pa; ignored")
+        reason = flight_problem(self.model, sample.q_pa, self._lambda_max)  # the filter's schedule follows it
+        if reason:
+            self.diag.event("bad_flight_condition", f"dynamic_pressure: {reason}; ignored")
             return
         if not self.flight.add(sample):
             self.flight = FlightTimeline()  # older than the newest: a restarted plant
             self.flight.add(sample)
 
-    def _on_sensor_layout(self, msg: String) -> None:
+    def _on_sensor_layout(self, msg: String, info: MessageInfo | None) -> None:
         try:
             desc = sensor_description_from_msg(msg)
         except SensorDescriptionError as exc:
@@ -540,7 +591,7 @@ class ControllerNode(Node):
                     f"{t.controller_period_samples} (controller_period_samples a multiple of sensors.rate_divisor)")
         return ""
 
-    def _on_sensors(self, msg: JointState) -> None:
+    def _on_sensors(self, msg: JointState, info: MessageInfo | None) -> None:
         t0 = time.perf_counter()
         s = self.sensor_reader.parse(msg)
         if s is None:
@@ -557,7 +608,7 @@ class ControllerNode(Node):
         self._answer_sensors(s.t_ns, s.y, self._lambda_of_q(q), t0)
 
     def _answer_sensors(self, t_ns: int, y: np.ndarray, lam: float, t0: float) -> np.ndarray | None:
-        self._last_state_wall = time.monotonic()
+        self._mark_input()
         self._stale = False
         if self._sensor_problem:
             return None  # not the sensors the design assumes: no commands (the plant falls back to 0 V)
@@ -568,21 +619,30 @@ class ControllerNode(Node):
             return None
         if u is None:
             return None
-        self._last_answer = (t_ns, u)
-        if not self._publish_command(u, t_ns):
+        u = self._publish_command(u, t_ns)
+        if u is None:
             return None
+        self._last_answer = (t_ns, u)
         self._compute_us = 0.9 * self._compute_us + 0.1 * (time.perf_counter() - t0) * 1e6
         return u
 
-    def _publish_command(self, u: np.ndarray, t_ns: int) -> bool:
+    def _publish_command(self, u: np.ndarray, t_ns: int) -> np.ndarray | None:
+        """Publish ``u`` [V] answering the sample stamped ``t_ns``; the voltages published (0 V if ``u`` is not
+        finite: the laws guard first, this is the last line of defence), None if the context shut down."""
         try:
-            self._pub_cmd.publish(command_msg(PiezoCommand(u, t_ns)))
+            msg = command_msg(PiezoCommand(u, t_ns))
+        except NonFiniteError as exc:
+            self.diag.event("nonfinite_suppressed", str(exc), level=Level.ERROR)
+            u = np.zeros(np.shape(u))
+            msg = command_msg(PiezoCommand(u, t_ns))
+        try:
+            self._pub_cmd.publish(msg)
         except Exception:
             if self.context.ok():
                 raise
-            return False  # SIGINT shut the context down under this callback
+            return None  # SIGINT shut the context down under this callback
         self.commands += 1
-        return True
+        return u
 
     def _redesign_output(self, values: dict[str, Any]) -> None:
         try:

@@ -18,15 +18,28 @@ are counted on /diagnostics and ignored). Publishes:
   degrees);
 * ``monitor/warning`` diagnostic_msgs/DiagnosticStatus, latched, on every change of the combined
   level, the reason in ``message``; nothing before the first estimate (a restarted monitor does not
-  replace a latched WARN by an uninformed OK); STALE while no state arrives for ``stale_timeout``;
+  replace a latched WARN by an uninformed OK); STALE while no state arrives for ``stale_timeout``
+  (checked on a steady timer, independent of the processing);
 * ``/diagnostics``: input status (accepted / rejected messages by kind), one status per estimator
   (angle, frequencies, damping ratios, lambda, lambda_cr, margin, lead time, latency) and the warning;
   names ``panel_flutter_ros: /panel/monitor``, ``...: model estimator``, ``...: data estimator``,
   ``...: flutter warning`` (:func:`~panel_flutter_ros.interfaces.topics.status_name`).
 
-Run: ``ros2 run panel_flutter_ros monitor --ros-args -p warn_angle:=25.0``. Thresholds, window,
-rank and update rates can be changed at run time (``ros2 param set``); invalid values are rejected
-with the reason.
+It also subscribes ``applied_command`` (sensor_msgs/JointState, what the plant applied): the evidence
+that a controller's loop is closed (voltages beyond the piezo limit are rejected).
+
+Authority: every input is accepted only from the nodes named by ``state_source`` (the plant's
+streams: ``state``, ``dynamic_pressure``, ``applied_command``, ``sensors``, ``sensors/layout``) and
+``design_source`` (``controller/design``); the publisher of each message is checked, others are
+counted and reported (ERROR) on /diagnostics. States, sensor samples and flight conditions beyond
+the physical bounds are rejected (:mod:`panel_flutter_ros.model.bounds`, ``lambda_max``).
+
+Run: ``ros2 run panel_flutter_ros monitor --ros-args -p warn_angle:=25.0``. The protections
+(thresholds, persistences, which estimators make the warning and their update rates, the closed-loop
+check, ``follow_controller``, the input range limits, ``stale_timeout``:
+:data:`panel_flutter_ros.monitoring.settings.PROTECTIONS`) are read-only at run time; the other
+settings (windows, ranks ...) can be changed with ``ros2 param set``; invalid values are rejected with
+the reason.
 """
 
 from __future__ import annotations
@@ -40,19 +53,25 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.clock import Clock as SteadyClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
+from rclpy.subscription import MessageInfo
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, String
 from threadpoolctl import threadpool_limits
 
+from ..analysis.flutter import default_lambda_max
 from ..control.actuators import piezo_coefficient
 from ..interfaces import topics
 from ..interfaces.design import DesignError
 from ..interfaces.levels import Level
 from ..interfaces.sensors import SensorDescriptionError, SensorReader
 from ..interfaces.state import StateReader
+from ..model.bounds import sensor_bounds, state_bounds
 from ..model.factory import model_from_settings
+from ..monitoring.inputs import flight_problem
 from ..monitoring.pipeline import (
     DATA_REBUILD,
     MODEL_REBUILD,
@@ -63,11 +82,19 @@ from ..monitoring.pipeline import (
 )
 from ..monitoring.settings import ESTIMATORS, MONITOR_SETTINGS, check_monitor_settings
 from ..settings import Setting
-from .diagnostics import Diagnostics, level_byte
-from .messages import applied_from_msg, design_from_msg, flight_from_msg, sensor_description_from_msg
+from .authority import SourceGate, audit_parameter_services, source_setting, subscribe_checked
+from .diagnostics import Diagnostics, format_value, level_byte
+from .messages import (
+    NonFiniteError,
+    applied_from_msg,
+    design_from_msg,
+    flight_from_msg,
+    float_msg,
+    sensor_description_from_msg,
+)
 from .params import ParameterError, declare_params, overrides_list
 from .qos import LATCHED_QOS, STATE_QOS, WARNING_QOS
-from .runtime import StartupError, log_startup_error, run_node
+from .runtime import StartupError, log_startup, log_startup_error, run_node
 
 __all__ = ["PARAMS", "MonitorNode", "main"]
 
@@ -75,8 +102,12 @@ MAX_BATCH = 400  # inputs handed to the pipeline per worker iteration
 
 #: node-only settings beside the monitor's ROS-free ones
 NODE_SETTINGS: dict[str, Setting] = {
-    "stale_timeout": Setting(1.0, "wall time without state after which the monitor reports STALE", "s",
-                             lo=0.0, lo_open=True),
+    "stale_timeout": Setting(1.0, "wall time without state after which the monitor reports STALE; set at start",
+                             "s", lo=0.0, lo_open=True, read_only=True),
+    # the suite's own replay tool (panel-flutter replay) publishes as bag_replay_<pid>
+    "state_source": source_setting("plant,*/bag_replay_*", "state, dynamic_pressure, applied_command, sensors and "
+                                   "sensors/layout"),
+    "design_source": source_setting("controller,*/bag_replay_*", "controller/design"),
     "diagnostics_period": Setting(1.0, "period of /diagnostics", "s", lo=0.01, hi=3600.0, read_only=True),
     "state_queue_depth": Setting(2000, "depth of the state subscription queue (samples)", lo=1, hi=100000,
                                  read_only=True),
@@ -84,18 +115,6 @@ NODE_SETTINGS: dict[str, Setting] = {
                             "threads", lo=0, hi=256, read_only=True),
 }
 PARAMS: dict[str, Setting] = {**MONITOR_SETTINGS, **NODE_SETTINGS}
-
-
-def _fmt(v: Any, key: str = "") -> str:
-    """Key/value text: finite numbers with 6 significant digits (stamps ``*stamp_s`` to the nanosecond:
-    ROS-time stamps are ~1.8e9 s), ``n/a`` for unknown, ``inf``."""
-    if isinstance(v, (float, np.floating)):
-        if math.isnan(v):
-            return "n/a"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return f"{float(v):.9f}" if key.endswith("stamp_s") else f"{float(v):.6g}"
-    return str(v)
 
 
 def _percentile(values: Sequence[float], q: float) -> float:
@@ -140,6 +159,7 @@ class MonitorNode(Node):
     def _init(self) -> None:
         self.params = declare_params(self, PARAMS, validate=self._validate, apply=self._apply)
         p = self.params
+        log_startup(self, p)
         self._blas = threadpool_limits(int(p["blas_threads"])) if int(p["blas_threads"]) > 0 else None
         self._model = model_from_settings(p)
         self._n = self._model.n_dof
@@ -147,7 +167,10 @@ class MonitorNode(Node):
             self.pipeline = MonitorPipeline(self._model, self._monitor_values(p.as_dict()))
         except ValueError as exc:
             raise ParameterError(f"monitor settings: {exc}") from None
-        self._reader = StateReader(self._model.labels)
+        self._reader = StateReader(self._model.labels,
+                                   bounds=state_bounds(self._model, float(p["max_displacement"])))
+        self.lambda_max = (float(p["lambda_max"]) if float(p["lambda_max"]) > 0
+                           else default_lambda_max(self._model))
         self._inbox: deque[tuple[str, Any]] = deque()
         self._inbox_cv = threading.Condition()
         self._recv_wall: deque[tuple[int, float]] = deque(maxlen=20000)  # (state index, receive wall time)
@@ -156,6 +179,9 @@ class MonitorNode(Node):
         self._last_state_wall: float | None = None
         self._published_level: Level | None = None
         self._stale = False
+        self._stale_reason = ""
+        self._lagging = False
+        self._warn_lock = threading.RLock()  # the warning is published by the worker and the stale timer
         self._busy_until = 0.0
         self.latency_ms = {k: deque(maxlen=2000) for k in ESTIMATORS}
         self.compute_ms: deque[float] = deque(maxlen=2000)
@@ -170,16 +196,30 @@ class MonitorNode(Node):
         # contiguous snapshot pairs of the data estimator.
         state_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(p["state_queue_depth"]),
                                reliability=STATE_QOS.reliability, durability=STATE_QOS.durability)
-        self.create_subscription(JointState, topics.STATE.name, self._on_state, state_qos)
-        self.create_subscription(FluidPressure, topics.DYNAMIC_PRESSURE.name, self._on_flight, STATE_QOS)
-        self.create_subscription(String, topics.CONTROLLER_DESIGN.name, self._on_design, LATCHED_QOS)
-        self._c_p = piezo_coefficient(self._model.config)
-        self.create_subscription(JointState, topics.APPLIED_COMMAND.name, self._on_applied, STATE_QOS)
         self._hardware_id = topics.hardware_id(self.get_namespace(), self._model.config.name)
-        self._init_sensors(state_qos)
         self._diag = _MonitorDiagnostics(self, period=float(p["diagnostics_period"]),
                                          hardware_id=self._hardware_id, stamp=self._diag_stamp_ns)
+        # inputs that make the warning are accepted only from the configured nodes (state_source: the plant's
+        # streams; design_source: the controller's design)
+        gates = self._gates = {
+            topic.name: SourceGate(self, topic.name, p[source], what=topic.name,
+                                   on_reject=lambda pub, n, t=topic.name: self._on_foreign(t, pub, n))
+            for topic, source in ((topics.STATE, "state_source"), (topics.DYNAMIC_PRESSURE, "state_source"),
+                                  (topics.APPLIED_COMMAND, "state_source"), (topics.SENSORS, "state_source"),
+                                  (topics.SENSOR_LAYOUT, "state_source"), (topics.CONTROLLER_DESIGN, "design_source"))}
+        subscribe_checked(self, JointState, topics.STATE.name, self._on_state, state_qos, gates[topics.STATE.name])
+        subscribe_checked(self, FluidPressure, topics.DYNAMIC_PRESSURE.name, self._on_flight, STATE_QOS,
+                          gates[topics.DYNAMIC_PRESSURE.name])
+        subscribe_checked(self, String, topics.CONTROLLER_DESIGN.name, self._on_design, LATCHED_QOS,
+                          gates[topics.CONTROLLER_DESIGN.name])
+        self._c_p = piezo_coefficient(self._model.config)
+        subscribe_checked(self, JointState, topics.APPLIED_COMMAND.name, self._on_applied, STATE_QOS,
+                          gates[topics.APPLIED_COMMAND.name])
+        self._init_sensors(state_qos)
+        self._callers = audit_parameter_services(self)
         self._diag.set_status(Level.OK, "waiting for state")
+        self._stale_timer = self.create_timer(0.1, self._check_stale,
+                                              clock=SteadyClock(clock_type=ClockType.STEADY_TIME))
         self._worker = threading.Thread(target=self._work_loop, name="monitor-pipeline", daemon=True)
         self._worker.start()
         est = self.pipeline.model_estimator
@@ -216,7 +256,12 @@ class MonitorNode(Node):
             self._inbox.append((kind, payload))
             self._inbox_cv.notify()
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_foreign(self, topic: str, publisher: str, count: int) -> None:
+        gate = self._gates[topic]
+        self._diag.event("input_wrong_source", f"{topic} from {publisher} ignored: accepted only from "
+                         f"{gate.describe()} ({count} from it so far)", level=Level.ERROR)
+
+    def _on_state(self, msg: JointState, info: MessageInfo | None) -> None:
         recv = time.monotonic()
         s = self._reader.parse(msg)
         if s is None:
@@ -231,18 +276,24 @@ class MonitorNode(Node):
         self._states += 1
         self._post("state", (s.t_ns, s.x, recv))
 
-    def _on_flight(self, msg: FluidPressure) -> None:
+    def _on_flight(self, msg: FluidPressure, info: MessageInfo | None) -> None:
         sample = flight_from_msg(msg)
-        if not math.isfinite(sample.q_pa) or sample.q_pa < 0:
-            self._diag.event("bad_flight_condition", f"dynamic_pressure q = {sample.q_pa!r} Pa; ignored")
+        reason = flight_problem(self._model, sample.q_pa, self.lambda_max)
+        if reason:
+            self._diag.event("bad_flight_condition", f"dynamic_pressure: {reason}; ignored")
             return
         self._flights += 1
         self._post("flight", sample)
 
-    def _on_applied(self, msg: JointState) -> None:
+    def _on_applied(self, msg: JointState, info: MessageInfo | None) -> None:
         sample = applied_from_msg(msg, self._c_p)
         if sample is None:
             self._diag.event("bad_applied_command", "applied_command with NaN/inf effort; ignored")
+            return
+        v_max = self._model.config.piezo.v_max  # the plant saturates every command at most here
+        if np.any(np.abs(sample.voltages) > v_max * (1.0 + 1e-9)):
+            self._diag.event("bad_applied_command", f"applied_command beyond the piezo limit {v_max:g} V "
+                             f"(max |V| = {float(np.max(np.abs(sample.voltages))):.4g} V); ignored")
             return
         self._post("applied", sample)
 
@@ -253,20 +304,29 @@ class MonitorNode(Node):
         self._sensors_early = 0  # samples before a description
         self._recv_wall_sensors: deque[tuple[int, float]] = deque(maxlen=20000)
         self._sensor_index = 0
-        self.create_subscription(JointState, topics.SENSORS.name, self._on_sensors, qos)
-        self.create_subscription(String, topics.SENSOR_LAYOUT.name, self._on_sensor_layout, LATCHED_QOS)
+        self._sensor_missing_reported = 0
+        g = self._gates
+        subscribe_checked(self, JointState, topics.SENSORS.name, self._on_sensors, qos, g[topics.SENSORS.name])
+        subscribe_checked(self, String, topics.SENSOR_LAYOUT.name, self._on_sensor_layout, LATCHED_QOS,
+                          g[topics.SENSOR_LAYOUT.name])
 
-    def _on_sensor_layout(self, msg: String) -> None:
+    def _on_sensor_layout(self, msg: String, info: MessageInfo | None) -> None:
         try:
             desc = sensor_description_from_msg(msg)
         except SensorDescriptionError as exc:
             self._diag.event("bad_sensor_layout", f"sensors/layout: {exc}")
             return
-        if self._sensor_reader is None or self._sensor_reader.labels != desc.channel_names:
-            self._sensor_reader = SensorReader(desc)
+        try:
+            bounds = sensor_bounds(self._model, desc.kinds, float(self.params["max_displacement"]))
+        except ValueError as exc:
+            self._diag.event("bad_sensor_layout", f"sensors/layout: {exc}")
+            return
+        reader = self._sensor_reader
+        if reader is None or reader.labels != desc.channel_names or not np.array_equal(reader.bounds, bounds):
+            self._sensor_reader = SensorReader(desc, bounds=bounds)
         self._post("sensor_layout", desc)
 
-    def _on_sensors(self, msg: JointState) -> None:
+    def _on_sensors(self, msg: JointState, info: MessageInfo | None) -> None:
         recv = time.monotonic()
         reader = self._sensor_reader
         if reader is None:
@@ -295,7 +355,7 @@ class MonitorNode(Node):
                 break
         return None
 
-    def _on_design(self, msg: String) -> None:
+    def _on_design(self, msg: String, info: MessageInfo | None) -> None:
         try:
             design = design_from_msg(msg)
         except DesignError as exc:
@@ -324,6 +384,15 @@ class MonitorNode(Node):
                 # them stale_timeout from now before calling the input stale
                 self._busy_until = time.monotonic()
             self._check_stale()
+
+    def _lag_s(self) -> float:
+        """Wall time the oldest state (or sensor sample) not yet processed has waited (0 when the worker keeps
+        up)."""
+        with self._inbox_cv:
+            for kind, payload in self._inbox:
+                if kind in ("state", "sensors"):
+                    return time.monotonic() - payload[2]
+        return 0.0
 
     def _process(self, items: list[tuple[str, Any]]) -> None:
         pipe = self.pipeline
@@ -391,7 +460,11 @@ class MonitorNode(Node):
         src = pipe.angle_source()
         now = time.monotonic()
         for u in out.updates:
-            msg = Float64(data=math.radians(u.estimate.angle_deg))  # REP-103: radians on topics
+            try:  # REP-103: radians on topics
+                msg = float_msg(math.radians(u.estimate.angle_deg), f"{u.estimator} angle")
+            except NonFiniteError as exc:  # the pipeline skips non-finite estimates; last line of defence
+                self._diag.event("nonfinite_suppressed", str(exc), level=Level.ERROR)
+                continue
             self._pub_angle_est[u.estimator].publish(msg)
             if u.estimator == src:
                 self._pub_angle.publish(msg)
@@ -407,22 +480,55 @@ class MonitorNode(Node):
             old = "none" if w.old is None else w.old.name
             self._log("error" if w.level == Level.ERROR else "warning" if w.level > (w.old or Level.OK) else "info",
                       f"flutter warning {old} -> {w.level.name} at t = {w.stamp:.3f} s: {w.reason}")
-        if not self._stale:
-            for w in out.warnings:  # every change, also several from one batch (a monitor catching up)
-                self._publish_warning(w)
+        if out.warnings:
+            with self._warn_lock:
+                if not self._stale:
+                    for w in out.warnings:  # every change, also several from one batch (a monitor catching up)
+                        self._publish_warning_locked(w)
         for note in out.notes:
             self._diag.event("state_gap" if "gap" in note else "pipeline", note, level=Level.OK)
+        if out.losses:
+            lost = sum(k for _, k in out.losses)
+            self._diag.event("state_loss", f"{lost} state(s) missing in {len(out.losses)} gap(s) before t = "
+                             f"{out.losses[-1][0]:.4f} s; in total {pipe.losses.describe()}", level=Level.WARN)
+        missing = pipe.sensor_losses.missing
+        if missing > self._sensor_missing_reported:
+            self._diag.event("sensor_loss", f"{missing - self._sensor_missing_reported} more sensor sample(s) "
+                             f"missing; in total {pipe.sensor_losses.describe()}", level=Level.WARN)
+            self._sensor_missing_reported = missing
         for note in out.loops:
             self.get_logger().info(f"model estimator: {note}")
 
     def _check_stale(self) -> None:
+        """STALE when no state came for ``stale_timeout``. Runs on a steady timer in the executor (independent
+        of the worker) and after every worker batch. A worker lagging that far behind the state stream
+        (overload) is reported on /diagnostics (WARN, ``processing_lag_s``), not as STALE: a replay faster than
+        real time lags by design and its warnings must still come in order."""
         last = self._last_state_wall
         timeout = float(self.params["stale_timeout"])
-        stale = last is not None and time.monotonic() - max(last, self._busy_until) > timeout
-        if stale != self._stale:
-            self._stale = stale
+        now = time.monotonic()
+        lag = self._lag_s()
+        if lag > timeout and not self._lagging:
+            self._diag.event("processing_lag", f"processing lags {lag:.1f} s behind the state stream (overloaded): "
+                             "the published level describes the past", level=Level.WARN)
+        self._lagging = lag > timeout
+        # a long computation (a new design's analysis) can starve the subscriptions of the GIL: they get
+        # stale_timeout from its end (_busy_until) before the input counts as stale
+        if last is not None and now - max(last, self._busy_until) > timeout:
+            reason = f"no state for more than {timeout:g} s: the monitor cannot judge the panel"
+        else:
+            reason = ""
+        with self._warn_lock:
+            stale = bool(reason)
+            if stale == self._stale:
+                return
+            self._stale, self._stale_reason = stale, reason
             if stale:
-                self.get_logger().warning(f"no state for {timeout:g} s: monitor/warning STALE")
+                self.get_logger().warning(f"monitor/warning STALE: {reason}")
+            else:
+                level = self.pipeline.level
+                self.get_logger().info("state resumed: monitor/warning "
+                                       + (f"back to {level.name}" if level is not None else "waits for an estimate"))
             if stale or self.pipeline.level is not None:
                 self._publish_warning()
 
@@ -437,6 +543,10 @@ class MonitorNode(Node):
             logger.info(text)
 
     def _publish_warning(self, change: WarningChange | None = None) -> None:
+        with self._warn_lock:
+            self._publish_warning_locked(change)
+
+    def _publish_warning_locked(self, change: WarningChange | None = None) -> None:
         """``monitor/warning``: ``change`` (a level change, stamped with its sim time in ``stamp_s``),
         else the current level (STALE while no state arrives)."""
         pipe = self.pipeline
@@ -444,8 +554,7 @@ class MonitorNode(Node):
         if change is not None:
             level, reason, src, stamp = change.level, change.reason, change.source, change.stamp
         elif self._stale:
-            level, reason, src = Level.STALE, (f"no state for more than {self.params['stale_timeout']:g} s: the "
-                                               "monitor cannot judge the panel"), "none"
+            level, reason, src = Level.STALE, self._stale_reason, "none"
         elif pipe.level is None:
             return
         else:
@@ -454,17 +563,17 @@ class MonitorNode(Node):
                               message=reason, hardware_id=self._hardware_id)
         kv = [KeyValue(key="level", value=level.name), KeyValue(key="source", value=src)]
         if stamp is not None:
-            kv.append(KeyValue(key="stamp_s", value=_fmt(stamp, "stamp_s")))
+            kv.append(KeyValue(key="stamp_s", value=format_value(stamp, "stamp_s")))
         for k in ESTIMATORS:
             kv.append(KeyValue(key=f"{k}_level", value=pipe.logic[k].level.name))
             e = pipe.last[k]
             if e is not None:
-                kv += [KeyValue(key=f"{k}_angle_deg", value=_fmt(e.angle_deg)),
-                       KeyValue(key=f"{k}_lambda", value=_fmt(e.lam)),
-                       KeyValue(key=f"{k}_lambda_cr", value=_fmt(e.lambda_cr)),
-                       KeyValue(key=f"{k}_margin", value=_fmt(e.margin)),
-                       KeyValue(key=f"{k}_lead_time_s", value=_fmt(e.lead_time_s)),
-                       KeyValue(key=f"{k}_stamp_s", value=_fmt(e.stamp, "stamp_s"))]
+                kv += [KeyValue(key=f"{k}_angle_deg", value=format_value(e.angle_deg)),
+                       KeyValue(key=f"{k}_lambda", value=format_value(e.lam)),
+                       KeyValue(key=f"{k}_lambda_cr", value=format_value(e.lambda_cr)),
+                       KeyValue(key=f"{k}_margin", value=format_value(e.margin)),
+                       KeyValue(key=f"{k}_lead_time_s", value=format_value(e.lead_time_s)),
+                       KeyValue(key=f"{k}_stamp_s", value=format_value(e.stamp, "stamp_s"))]
         st.values = kv
         self._published_level = level
         try:
@@ -490,11 +599,20 @@ class MonitorNode(Node):
             self._diag.set_status(Level.OK, "waiting for state")
         elif now - last > timeout:
             self._diag.set_status(Level.STALE, f"no state for {now - last:.1f} s (stale)")
+        elif (lag := self._lag_s()) > timeout:
+            self._diag.set_status(Level.WARN, f"receiving state, but the processing lags {lag:.1f} s behind "
+                                  "(overloaded): the published level describes the past")
         else:
             self._diag.set_status(Level.OK, f"receiving state ({self._states} accepted, {self._reader.rejected} "
                                   "rejected)")
         self._diag.update(states_accepted=self._states, states_rejected=self._reader.rejected,
-                          flight_messages=self._flights, controller=pipe.loop_note, backlog=pipe.pending)
+                          flight_messages=self._flights, controller=pipe.loop_note, backlog=pipe.pending,
+                          lambda_max=self.lambda_max, processing_lag_s=self._lag_s(),
+                          states_missing=pipe.losses.missing,
+                          state_gaps=pipe.losses.gaps, state_loss=pipe.losses.describe(),
+                          inputs_wrong_source=sum(g.rejected_total for g in self._gates.values()),
+                          inputs_wrong_source_by_publisher="; ".join(
+                              f"{k}: {g.summary()}" for k, g in self._gates.items() if g.rejected_total) or "none")
         hw = self._hardware_id
         out = []
         for name in ESTIMATORS:
@@ -512,18 +630,18 @@ class MonitorNode(Node):
                 st.message = f"{lg.level.name}: {lg.reason}" + (" (input stale)" if self._stale else "")
                 if pipe.why_none[name]:
                     st.message += f"; latest update skipped: {pipe.why_none[name]}"
-                kv += [KeyValue(key=k, value=_fmt(v, k)) for k, v in e.as_dict().items()]
+                kv += [KeyValue(key=k, value=format_value(v, k)) for k, v in e.as_dict().items()]
             kv.append(KeyValue(key="updates", value=str(pipe.updates_count[name])))
-            kv.append(KeyValue(key="update_latency_ms_p50", value=_fmt(_percentile(self.latency_ms[name], 50))))
-            kv.append(KeyValue(key="update_latency_ms_p99", value=_fmt(_percentile(self.latency_ms[name], 99))))
+            kv.append(KeyValue(key="update_latency_ms_p50", value=format_value(_percentile(self.latency_ms[name], 50))))
+            kv.append(KeyValue(key="update_latency_ms_p99", value=format_value(_percentile(self.latency_ms[name], 99))))
             if name == "model":
                 kv.append(KeyValue(key="eigen_analyses", value=str(pipe.model_estimator.evaluations)))
             elif name == "sensors":
                 kv += self._sensor_status_values()
             else:
                 d = pipe.data_estimator
-                kv += [KeyValue(key="window_fill", value=_fmt(d.fill)),
-                       KeyValue(key="window_s", value=_fmt(float(pipe.settings["data.window"]))),
+                kv += [KeyValue(key="window_fill", value=format_value(d.fill)),
+                       KeyValue(key="window_s", value=format_value(float(pipe.settings["data.window"]))),
                        KeyValue(key="rank", value=str(pipe.settings["data.rank"])),
                        KeyValue(key="lag", value=str(pipe.settings["data.lag"])),
                        KeyValue(key="gaps", value=str(d.gaps)),
@@ -548,15 +666,17 @@ class MonitorNode(Node):
         kv = [KeyValue(key="sensors", value="none" if desc is None else desc.describe()),
               KeyValue(key="samples_accepted", value=str(self._sensor_samples)),
               KeyValue(key="samples_rejected", value=str(0 if reader is None else reader.rejected)),
-              KeyValue(key="samples_before_layout", value=str(self._sensors_early))]
+              KeyValue(key="samples_before_layout", value=str(self._sensors_early)),
+              KeyValue(key="samples_missing", value=str(pipe.sensor_losses.missing)),
+              KeyValue(key="sample_loss", value=pipe.sensor_losses.describe())]
         if reader is not None:
             kv += [KeyValue(key=f"rejected_{k}", value=str(v)) for k, v in sorted(reader.rejected_by_kind.items())]
             if reader.error:
                 kv.append(KeyValue(key="last_rejection", value=reader.error))
         est = pipe.sensor_estimator
         if est is not None:
-            kv += [KeyValue(key="window_fill", value=_fmt(est.fill)),
-                   KeyValue(key="window_s", value=_fmt(float(pipe.settings["sensors.window"]))),
+            kv += [KeyValue(key="window_fill", value=format_value(est.fill)),
+                   KeyValue(key="window_s", value=format_value(float(pipe.settings["sensors.window"]))),
                    KeyValue(key="angle", value=str(pipe.settings["sensors.angle"])),
                    KeyValue(key="gaps", value=str(est.gaps)), KeyValue(key="bridged_samples", value=str(est.bridged)),
                    KeyValue(key="tracker_restarts", value=str(est.tracker.restarts))]

@@ -90,6 +90,8 @@ def declare_params(node: Node, spec: Mapping[str, Setting], *, validate: Validat
         reason = spec[name].check(name, value) if name in spec and value is not None else None
         raise ParameterError(f"invalid parameter {reason or exc}") from None
     except Exception as exc:  # InvalidParameterTypeException etc.: a wrong type in an override
+        if not node.context.ok():
+            raise  # shut down by a signal while declaring: not a configuration error
         raise ParameterError(_type_hint(exc, spec)) from None
     values = {p.name: p.value for p in params}
     for n in names:

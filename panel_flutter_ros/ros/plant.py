@@ -29,7 +29,14 @@ behind real time publishes late, and ``stamp_lag_s`` on /diagnostics says by how
 (default) is ``ros`` when the plant starts in real time without lock-step, else ``sim``.
 Echoed command stamps are mapped back to simulation time.
 
-Services: ``~/reset`` and ``~/impulse`` (std_srvs/Trigger), applied at the next step boundary.
+Services: ``~/reset`` and ``~/impulse`` (std_srvs/Trigger), applied at the next step boundary; every
+call is logged with the calling node (service introspection), as are ``ros2 param set`` callers.
+
+Authority: ``piezo_command`` is applied only from the node(s) named by ``command_source`` (default
+``controller`` in the plant's namespace; the publisher of each message is checked): any other
+publisher's commands are ignored, counted and reported (ERROR) on /diagnostics. The protections
+(``command_timeout``, ``divergence_limit``, ``lambda_max``) and what the loop design assumes are
+read-only at run time (:func:`panel_flutter_ros.sim.plant.plant_settings`).
 
 Run: ``ros2 run panel_flutter_ros plant --ros-args -p lambda:=300.0`` (doubles need a decimal
 point), or in-process: ``PlantNode(parameter_overrides={'lambda': 300.0})`` added to any executor
@@ -47,6 +54,7 @@ from typing import Any
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.subscription import MessageInfo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
@@ -61,19 +69,22 @@ from ..interfaces.state import PlantSample
 from ..model.factory import PANEL_SETTINGS, model_from_settings
 from ..settings import Setting
 from ..sim.plant import STRUCTURAL, PlantSimulator, Structure, build_structure, check_settings, plant_settings
+from .authority import CallerLog, SourceGate, audit_parameter_services, source_setting, subscribe_checked
 from .diagnostics import Diagnostics
 from .messages import (
     AppliedMessage,
+    NonFiniteError,
     SensorMessage,
     StateMessage,
     command_from_msg,
     flight_msg,
+    float_msg,
     ns_to_stamp,
     sensor_description_msg,
 )
 from .params import ParameterError, declare_params, overrides_list
 from .qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, STATE_QOS
-from .runtime import StartupError, log_startup_error, run_node
+from .runtime import StartupError, log_startup, log_startup_error, run_node
 
 __all__ = ["NODE_SETTINGS", "PlantNode", "main"]
 
@@ -87,6 +98,7 @@ NODE_SETTINGS: dict[str, Setting] = {
                          choices=("auto", "sim", "ros"), read_only=True),
     "frame_id": Setting("", "header.frame_id of state and dynamic_pressure: the panel frame (x along the flow, "
                         "y across, z normal, w positive); empty = the namespace (/panel -> panel)", read_only=True),
+    "command_source": source_setting("controller", "piezo_command"),
 }
 
 
@@ -118,6 +130,7 @@ class PlantNode(Node):
     def _init(self, start: bool) -> None:
         panel = declare_params(self, PANEL_SETTINGS)
         node = declare_params(self, NODE_SETTINGS)
+        log_startup(self, panel)
         base = model_from_settings(panel)
         self.labels = list(base.labels)
         self.n = base.n_dof
@@ -163,13 +176,16 @@ class PlantNode(Node):
         self._clock_msg = Clock()
         self._init_sensors()
         self._answer: Callable[[PlantSample], np.ndarray | None] | None = None
-        self._sub_cmd = self.create_subscription(Float64MultiArray, topics.PIEZO_COMMAND.name, self._on_command,
-                                                 COMMAND_QOS)
-        self.create_service(Trigger, "~/reset", self._srv_reset)
-        self.create_service(Trigger, "~/impulse", self._srv_impulse)
         self.diag = Diagnostics(self, hardware_id=topics.hardware_id(self.get_namespace(), base.config.name),
                                 stamp=lambda: self.sim.t_ns + self.stamp_offset_ns)
         self.diag.set_status(Level.OK, "starting")
+        self.command_gate = SourceGate(self, topics.PIEZO_COMMAND.name, node["command_source"],
+                                       what="piezo_command", on_reject=self._on_forged_command)
+        self._sub_cmd = subscribe_checked(self, Float64MultiArray, topics.PIEZO_COMMAND.name, self._on_command,
+                                          COMMAND_QOS, self.command_gate)
+        srv_reset = self.create_service(Trigger, "~/reset", self._srv_reset)
+        srv_impulse = self.create_service(Trigger, "~/impulse", self._srv_impulse)
+        self._callers = [CallerLog(self, srv_reset), CallerLog(self, srv_impulse), *audit_parameter_services(self)]
         p = self.params
         clock = (f"simulation time, {self._pub_clock.topic_name} at {p['clock_rate']:g} Hz"
                  if p["publish_clock"] and self._pub_clock is not None
@@ -180,7 +196,7 @@ class PlantNode(Node):
             f"real_time_factor={p['real_time_factor']:g}, lock_step={p['lock_step']}, "
             f"commands: {self.sim.commands.timing.describe()}; stamps: "
             f"{'ROS time (system clock), no clock published' if self.time_base == 'ros' else clock}; "
-            f"frame {self.frame_id}")
+            f"frame {self.frame_id}; piezo_command accepted from {self.command_gate.describe()}")
         if start:
             self.start()
 
@@ -253,7 +269,11 @@ class PlantNode(Node):
         dt = int((time.monotonic() - w0) * rtf * 1e9)
         return t0 + min(max(dt, 0), self.sim.period_ns)
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _on_forged_command(self, publisher: str, count: int) -> None:
+        self.diag.event("command_wrong_source", f"piezo_command from {publisher} ignored: commands are accepted "
+                        f"only from {self.command_gate.describe()} ({count} from it so far)", level=Level.ERROR)
+
+    def _on_command(self, msg: Float64MultiArray, info: MessageInfo | None) -> None:
         sim = self.sim
         try:
             cmd = command_from_msg(msg, sim.layout.n_patches)
@@ -403,6 +423,8 @@ class PlantNode(Node):
             if sim.commands.stale and not getattr(self, "_stale", False):
                 self.diag.event("command_stale", f"last command older than command_timeout = "
                                 f"{p['command_timeout']:g} s at t={sim.t_ns * 1e-9:.6f} s: 0 V applied")
+            elif getattr(self, "_stale", False) and not sim.commands.stale:
+                self.get_logger().info(f"commands resumed at t={sim.t_ns * 1e-9:.6f} s", throttle_duration_sec=1.0)
             self._stale = sim.commands.stale
             self._take_pending()
             # 4. publish
@@ -414,8 +436,11 @@ class PlantNode(Node):
             if rate > 0 and sim.applied_ns >= next_applied_ns:
                 if sim.applied.shape[0] != len(self._applied_msg.msg.name):
                     self._applied_msg = AppliedMessage(sim.layout.labels, self._applied_msg.c_p)
-                self._pub_applied.publish(self._applied_msg.fill(
-                    AppliedCommand(sim.applied_ns + self.stamp_offset_ns, sim.applied)))
+                try:
+                    self._pub_applied.publish(self._applied_msg.fill(
+                        AppliedCommand(sim.applied_ns + self.stamp_offset_ns, sim.applied)))
+                except NonFiniteError as exc:  # commands are checked finite on arrival: the last guard
+                    self.diag.event("nonfinite_suppressed", str(exc), level=Level.ERROR)
                 next_applied_ns = sim.applied_ns + int(1e9 / rate)
             if p["publish_clock"] and self._pub_clock is not None and sim.t_ns >= next_clock_ns:
                 ns_to_stamp(sim.t_ns, self._clock_msg.clock)
@@ -446,7 +471,11 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ publication
     def _publish_state(self) -> None:
         sim = self.sim
-        msg = self._state_msg.fill(sim.t_ns + self.stamp_offset_ns, sim.x[: self.n], sim.x[self.n:])
+        try:
+            msg = self._state_msg.fill(sim.t_ns + self.stamp_offset_ns, sim.x[: self.n], sim.x[self.n:])
+        except NonFiniteError as exc:  # the divergence guard holds first; this is the last line of defence
+            self.diag.event("nonfinite_suppressed", str(exc), level=Level.ERROR)
+            return
         self._pub_t_ns, self._pub_wall = sim.t_ns, time.monotonic()
         times = self._pub_times
         times[sim.t_ns] = self._pub_wall
@@ -465,10 +494,15 @@ class PlantNode(Node):
     def _publish_flight(self) -> None:
         sim = self.sim
         f = sim.model.flight(sim.lambda_at(sim.t_ns))
+        try:
+            flight = flight_msg(FlightSample(sim.t_ns + self.stamp_offset_ns, float(f.q)), frame_id=self.frame_id)
+            lam = float_msg(f.parameter, "lambda")
+        except NonFiniteError as exc:
+            self.diag.event("nonfinite_suppressed", str(exc), level=Level.ERROR)
+            return
         self._flight_q = float(f.q)  # what a controller in this process reads (as the topic's subscribers)
-        self._pub_flight.publish(flight_msg(FlightSample(sim.t_ns + self.stamp_offset_ns, float(f.q)),
-                                            frame_id=self.frame_id))
-        self._pub_lambda.publish(Float64(data=float(f.parameter)))
+        self._pub_flight.publish(flight)
+        self._pub_lambda.publish(lam)
 
     def _update_stats(self) -> None:
         sim = self.sim
@@ -490,6 +524,9 @@ class PlantNode(Node):
                          real_time_factor_set=float(p["real_time_factor"]), lock_step=bool(p["lock_step"]),
                          lock_step_resends=self.stats["resends"], overruns=self.stats["overruns"],
                          commands=cs.received, commands_rejected=cs.rejected, commands_clipped=cs.clipped,
+                         command_source=self.command_gate.describe(),
+                         commands_wrong_source=self.command_gate.rejected_total,
+                         commands_wrong_source_by_publisher=self.command_gate.summary() or "none",
                          slots_on_time=cs.on_time, slots_late=cs.late, commands_superseded=cs.superseded,
                          commands_dropped=cs.dropped, delay_samples=int(p["delay_samples"]),
                          controller_period_samples=int(p["controller_period_samples"]),
@@ -558,7 +595,12 @@ class PlantNode(Node):
             y = sim.sensor_sample()
             self._sensor_last = (sim.t_ns, y)
         if y is not None:
-            self._pub_sensors.publish(self._sensor_msg.fill(sim.t_ns + self.stamp_offset_ns, y))
+            try:
+                msg = self._sensor_msg.fill(sim.t_ns + self.stamp_offset_ns, y)
+            except NonFiniteError as exc:  # as for the state: never published, never answered
+                self.diag.event("nonfinite_suppressed", str(exc), level=Level.ERROR)
+                return None
+            self._pub_sensors.publish(msg)
         if sim.sensors is not None and sim.sensors.calibrated != self._sensor_calibrated:
             self._publish_sensor_layout()  # the relative noise is calibrated: its final level
         return y

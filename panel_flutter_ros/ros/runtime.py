@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 import time
@@ -17,9 +16,12 @@ from rclpy.node import Node
 from ..analysis.search import SearchError
 from ..config import ConfigError
 from ..settings import SettingsError
+from .authority import needs_message_info
+from .entry import ignore_further_signals, install_shutdown_signals, shutdown_requested
 from .params import ParameterError
 
-__all__ = ["BackgroundWorker", "StartupError", "log_startup_error", "make_executor", "run_node", "spin"]
+__all__ = ["BackgroundWorker", "StartupError", "log_startup", "log_startup_error", "make_executor", "run_node",
+           "spin"]
 
 #: errors that mean "this configuration cannot run" (one line on /rosout and stderr, exit code 2): bad
 #: settings or panel files, and panels no boundary search can handle (e.g. unrestrained)
@@ -56,16 +58,10 @@ def log_startup_error(node: Node, exc: BaseException) -> None:
         return
 
 
-def _interrupt_once(signum: int, frame: Any) -> None:
-    """SIGINT: interrupt the main thread once, then ignore further SIGINTs while the node shuts down.
-
-    A Ctrl-C in a terminal running ``ros2 launch`` reaches every node twice: from the terminal
-    (the whole process group) and from launch, which forwards it. Python's default handler would
-    raise KeyboardInterrupt again during clean-up or interpreter exit (exit code -2, traceback).
-    rclpy's own handler, which runs first, has already shut the context down.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    raise KeyboardInterrupt
+def log_startup(node: Node, panel: Any) -> None:
+    """One line before the (possibly long) model building and design: what is being built."""
+    mesh = panel["mesh"] or "from the panel file"
+    node.get_logger().info(f"starting: building the model of panel {panel['panel']} (mesh {mesh})")
 
 
 def make_executor(kind: str = "single", context: Any = None) -> Any:
@@ -155,6 +151,18 @@ def spin(ex: Any) -> None:
     raise ExternalShutdownException()
 
 
+def _executor_for(kind: str, nodes: Sequence[Node], name: str) -> str:
+    """``kind``, except ``events`` for nodes with publisher-checked inputs: rclpy's EventsExecutor cannot pass
+    the ``MessageInfo`` a check needs (:func:`~panel_flutter_ros.ros.authority.needs_message_info`), so they
+    run on the SingleThreadedExecutor (set the node's ``*_source`` parameters to ``'*'`` for the
+    EventsExecutor, without the checks)."""
+    if kind == "events" and any(needs_message_info(n) for n in nodes):
+        nodes[0].get_logger().info(f"{name}: inputs checked by publisher: SingleThreadedExecutor (the "
+                                   "EventsExecutor cannot pass message info)")
+        return "single"
+    return kind
+
+
 def run_node(node_cls: Callable[[], Node | Sequence[Node]] | Sequence[Callable[[], Node]],
              args: Sequence[str] | None = None, *, description: str = "", executor: str = "single") -> int:
     """Console-script entry point of a node (or of several nodes sharing one process and executor: a
@@ -162,11 +170,12 @@ def run_node(node_cls: Callable[[], Node | Sequence[Node]] | Sequence[Callable[[
     SIGINT/SIGTERM; the exit code.
 
     The ros2/demos pattern: ``rclpy.init`` installs the signal handlers that shut the context
-    down, so Ctrl-C (also during start-up: model building, design) ends spin or construction with
-    KeyboardInterrupt / ExternalShutdownException — the normal way out, exit code 0, no traceback;
-    later SIGINTs are ignored (:func:`_interrupt_once`). An invalid configuration
-    (:data:`StartupError`) is logged FATAL by the node's logger (:func:`log_startup_error`: it
-    reaches ``/rosout`` and stderr) and exits with code 2.
+    down, chained to :func:`~panel_flutter_ros.ros.entry.install_shutdown_signals` (the first
+    SIGINT/SIGTERM raises KeyboardInterrupt, later ones are ignored), so Ctrl-C or SIGTERM — also
+    during start-up: model building, design — ends spin or construction with KeyboardInterrupt /
+    ExternalShutdownException: the normal way out, exit code 0, no traceback. An invalid
+    configuration (:data:`StartupError`) is logged FATAL by the node's logger
+    (:func:`log_startup_error`: it reaches ``/rosout`` and stderr) and exits with code 2.
     """
     classes = list(node_cls) if isinstance(node_cls, Sequence) else [node_cls]
     name = "+".join(getattr(c, "__name__", "node") for c in classes)
@@ -184,28 +193,31 @@ def run_node(node_cls: Callable[[], Node | Sequence[Node]] | Sequence[Callable[[
         print(f"error: unrecognized arguments: {' '.join(user)} (node options go after --ros-args)",
               file=sys.stderr)
         return 2
-    # before rclpy.init: rclpy's handler chains to the Python handler installed at that time
-    signal.signal(signal.SIGINT, _interrupt_once)
+    install_shutdown_signals()  # before rclpy.init: its handlers chain to these (start-up is interruptible)
     _linger["s"] = ROSOUT_LINGER_S
     try:
         with rclpy.init(args=argv):
             nodes: list[Node] = []
+            ex = None
             try:
-                ex = make_executor(executor)
                 try:
                     for cls in classes:
                         made = cls()
-                        for node in [made] if isinstance(made, Node) else made:
-                            nodes.append(node)
-                            ex.add_node(node)
+                        nodes.extend([made] if isinstance(made, Node) else made)
+                    ex = make_executor(_executor_for(executor, nodes, name))
+                    for node in nodes:
+                        ex.add_node(node)
                     spin(ex)
                 finally:
                     for node in reversed(nodes):
-                        ex.remove_node(node)
+                        if ex is not None:
+                            ex.remove_node(node)
                         node.destroy_node()
             except (KeyboardInterrupt, ExternalShutdownException):
                 return 0
             except StartupError as exc:
+                if shutdown_requested():
+                    return 0  # a signal shut the context down under the start-up (e.g. declaring parameters)
                 if not getattr(exc, _LOGGED, False):  # raised before the node could log it
                     print(f"[{name}] error: {exc}", file=sys.stderr)
                 return 2
@@ -215,4 +227,6 @@ def run_node(node_cls: Callable[[], Node | Sequence[Node]] | Sequence[Callable[[
                 return 0  # the context was shut down under a callback (signal during take/publish)
     except KeyboardInterrupt:  # during the shutdown itself
         return 0
+    finally:
+        ignore_further_signals()
     return 0
