@@ -118,6 +118,66 @@ def test_forged_commands_from_another_node_are_ignored_and_reported() -> None:
             sp.close()
 
 
+def test_topic_attribution_on_the_events_executor_refuses_a_topic_with_a_forger() -> None:
+    """On rclpy's EventsExecutor (the monitor's: no message info) a checked topic is accepted only while
+    every publisher on it is an allowed node: the allowed node's messages flow; a forger on the topic
+    stops the whole topic (counted under its name), and it flows again once the forger has gone."""
+    from std_msgs.msg import String
+
+    from panel_flutter_ros.ros.authority import SourceGate, set_attribution, subscribe_checked
+    from panel_flutter_ros.ros.runtime import make_executor
+
+    ns = "/t_topic_gate"
+    got: list[str] = []
+    with ros() as ctx:
+        set_attribution("topic")
+        try:
+            rx = Node("receiver", namespace=ns, context=ctx)
+            gate = SourceGate(rx, "design", "driver")
+            sub = subscribe_checked(rx, String, "design", lambda m, info: got.append(m.data), STATE_QOS, gate)
+            assert not getattr(sub, "_panel_flutter_checked", False)  # a one-argument callback
+        finally:
+            set_attribution("message")
+        driver = Node("driver", namespace=ns, context=ctx)
+        intruder = Node("intruder", namespace=ns, context=ctx)
+        ex = make_executor("events", ctx)
+        for n in (rx, driver, intruder):
+            ex.add_node(n)
+        import threading
+
+        stop = threading.Event()
+
+        def spin() -> None:
+            while not stop.is_set() and ctx.ok():
+                ex.spin_once(timeout_sec=0.05)
+
+        th = threading.Thread(target=spin, daemon=True)
+        th.start()
+        try:
+            pub = driver.create_publisher(String, "design", STATE_QOS)
+            wait_for(lambda: rx.count_publishers(f"{ns}/design") == 1 and pub.get_subscription_count() == 1, 20,
+                     "matched")
+            pub.publish(String(data="from the driver"))
+            wait_for(lambda: "from the driver" in got, 20, "the allowed node's message delivered")
+            forged = intruder.create_publisher(String, "design", STATE_QOS)
+            wait_for(lambda: forged.get_subscription_count() == 1, 20, "intruder matched")
+            forged.publish(String(data="forged"))
+            pub.publish(String(data="while the intruder is there"))
+            wait_for(lambda: gate.rejected[f"{ns}/intruder"] >= 2, 20, "the topic refused while the intruder is on it")
+            assert "forged" not in got and "while the intruder is there" not in got
+            intruder.destroy_publisher(forged)
+            wait_for(lambda: rx.count_publishers(f"{ns}/design") == 1, 20, "intruder gone")
+            pub.publish(String(data="after"))
+            wait_for(lambda: "after" in got, 20, "the topic flows again")
+            assert "forged" not in got
+        finally:
+            stop.set()
+            th.join(5)
+            ex.shutdown()
+            for n in (rx, driver, intruder):
+                n.destroy_node()
+
+
 def test_forged_future_echo_stamp_does_not_stay_applied() -> None:
     """702068a aged a command by the stamp it echoed: one ``data=[200]*16`` with
     ``state_stamp_ns=9223372036854775807`` stayed applied forever. Now an echo of a state the plant

@@ -19,12 +19,18 @@ Source patterns are node names: relative ones are taken in the gate owner's name
 alone accepts any publisher (no check).
 
 Executors: rclpy's EventsExecutor (9.x) cannot call a two-argument callback (``SystemError: null
-argument to internal routine``), so a checked subscription needs a Python executor (single or
-multi-threaded). :func:`subscribe_checked` registers a one-argument callback when the gate accepts
-any publisher — what an in-process run on the EventsExecutor (the demo, whose nodes trust each
-other) must configure; :func:`~panel_flutter_ros.ros.runtime.run_node` runs a node whose inputs are
-checked on the SingleThreadedExecutor even where the EventsExecutor is its default (monitor,
-plant_controller with an output-feedback controller), see :func:`needs_message_info`.
+argument to internal routine``), so it cannot say who sent a message. Two attributions
+(:func:`set_attribution`, chosen by :func:`~panel_flutter_ros.ros.runtime.run_node` from the
+node's executor before the nodes are built):
+
+* ``message`` (Python executors: plant, controller): each message's publisher GID is checked —
+  a forger's messages are rejected, the allowed node's keep flowing;
+* ``topic`` (the EventsExecutor: monitor, plant_controller — the 2 kHz streams need its speed; on
+  the SingleThreadedExecutor the monitor lost 20 % of the states under load): a message is accepted
+  only while *every* publisher of its topic is an allowed node. A forger on the topic stops the
+  whole topic (rejected and counted while it is there: the monitor goes STALE, the controller
+  stops commanding) — a denial of service, never a forged input. The publisher set is re-read when
+  the topic's publisher count changes and at least every ``refresh_s``.
 """
 
 from __future__ import annotations
@@ -42,8 +48,8 @@ from rclpy.service_introspection import ServiceIntrospectionState
 
 from ..settings import Setting
 
-__all__ = ["IN_PROCESS_TRUST", "CallerLog", "SourceGate", "audit_parameter_services", "needs_message_info", "node_fqn",
-           "source_setting", "subscribe_checked"]
+__all__ = ["IN_PROCESS_TRUST", "CallerLog", "SourceGate", "attribution", "audit_parameter_services",
+           "needs_message_info", "node_fqn", "set_attribution", "source_setting", "subscribe_checked"]
 
 UNKNOWN = "<unknown publisher>"
 #: parameter overrides that switch the publisher checks off, per node: for suites whose nodes share one
@@ -53,6 +59,20 @@ IN_PROCESS_TRUST: dict[str, dict[str, str]] = {"plant": {"command_source": "*"},
 _GID_BYTES = 16  # RMW_GID_STORAGE_SIZE (older distros pad endpoint GIDs to 24 bytes)
 _GRAPH_UNKNOWN = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not discovered yet
 _EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)  # service introspection events
+_TOPIC_KEY = b"<topic attribution>"  # the hold pen's queue of messages whose topic has an unnamed publisher
+_MODE = {"attribution": "message"}
+
+
+def set_attribution(mode: str) -> None:
+    """``message`` (check each message's publisher) or ``topic`` (accept while every publisher of the topic
+    is allowed: for the EventsExecutor); applies to the subscriptions created afterwards."""
+    if mode not in ("message", "topic"):
+        raise ValueError(f"attribution must be 'message' or 'topic', got {mode!r}")
+    _MODE["attribution"] = mode
+
+
+def attribution() -> str:
+    return _MODE["attribution"]
 
 
 def source_setting(default: str, what: str) -> Setting:
@@ -105,9 +125,9 @@ class _HoldPen:
             while queue:
                 gate, key, msg, info, deliver = queue[0]
                 if id(gate) not in refreshed:  # one fresh graph lookup per gate and round
-                    gate._last_lookup = -1e9
+                    gate._last_lookup = gate._verdict_t = -1e9
                     refreshed.add(id(gate))
-                name = gate.name_of(key)
+                name = gate.name_of(key) if key is not None else gate.publishers_verdict()
                 if name is None and now - first < self.grace_s:
                     break  # keep the order: wait for this one
                 queue.popleft()
@@ -150,6 +170,9 @@ class SourceGate:
         self.refresh_s = float(refresh_s)
         self._names: dict[bytes, str] = {}
         self._last_lookup = -1e9
+        self._n_publishers = -1  # topic attribution: the publisher count and verdict last read
+        self._verdict: str | None = None
+        self._verdict_t = -1e9
         self._pen = None if self.any else _HoldPen.of(node, refresh_s, grace_s, max_held)
         self.accepted = 0
         self.rejected: Counter[str] = Counter()
@@ -223,6 +246,51 @@ class SourceGate:
             pen.hold(participant, (self, key, msg, info, deliver))
             return
         self._decide(name, msg, info, deliver)
+
+    def publishers_verdict(self) -> str | None:
+        """Topic attribution: the name of a publisher of the topic that is not allowed (refuse), else an
+        allowed publisher's (accept); None while a publisher is not named yet or none is seen."""
+        try:
+            n = self.node.count_publishers(self.topic)
+        except Exception:  # graph query failed (shutting down)
+            return None
+        now = time.monotonic()
+        if n != self._n_publishers or now - self._verdict_t >= self.refresh_s:
+            try:
+                infos = self.node.get_publishers_info_by_topic(self.topic)
+            except Exception:
+                return None
+            self._n_publishers, self._verdict_t = n, now
+            bad = good = None
+            unnamed = False
+            for i in infos:
+                if not i.node_name or i.node_name == _GRAPH_UNKNOWN:
+                    unnamed = True
+                    continue
+                fqn = node_fqn(i.node_namespace, i.node_name)
+                if not self.allows(fqn):
+                    bad = bad or fqn
+                else:
+                    good = good or fqn
+            self._verdict = bad if bad is not None else None if unnamed else good
+        return self._verdict
+
+    def submit_unattributed(self, msg: Any, deliver: Callable[[Any, Any], None]) -> None:
+        """Topic attribution (no message info): deliver ``msg`` while every publisher of the topic is
+        allowed, hold it while one is not named yet, else reject it (counted under the disallowed name)."""
+        if self.any:
+            self.accepted += 1
+            deliver(msg, None)
+            return
+        pen = self._pen
+        if _TOPIC_KEY in pen.queues:  # behind held messages: keep the order across the node's topics
+            pen.hold(_TOPIC_KEY, (self, None, msg, None, deliver))
+            return
+        name = self.publishers_verdict()
+        if name is None:
+            pen.hold(_TOPIC_KEY, (self, None, msg, None, deliver))
+            return
+        self._decide(name, msg, None, deliver)
 
     @property
     def held(self) -> int:
@@ -323,10 +391,13 @@ def audit_parameter_services(node: Node) -> list[CallerLog]:
 def subscribe_checked(node: Node, msg_type: Any, topic: str, callback: Callable[[Any, Any], None], qos: Any,
                       gate: SourceGate) -> Any:
     """``create_subscription`` whose ``callback(msg, info)`` runs only for messages ``gate`` accepts, in
-    their order (see :class:`SourceGate`); with ``info`` None and no check when the gate accepts any
-    publisher (EventsExecutor-compatible). A checked subscription is marked (:func:`needs_message_info`)."""
+    their order (see :class:`SourceGate`); with ``info`` None (a one-argument callback, EventsExecutor-
+    compatible) when the gate accepts any publisher or under topic attribution (:func:`set_attribution`).
+    A message-checked subscription is marked (:func:`needs_message_info`)."""
     if gate.any:
         return node.create_subscription(msg_type, topic, lambda msg: callback(msg, None), qos)
+    if attribution() == "topic":
+        return node.create_subscription(msg_type, topic, lambda msg: gate.submit_unattributed(msg, callback), qos)
     sub = node.create_subscription(msg_type, topic, lambda msg, info: gate.submit(msg, info, callback), qos)
     sub._panel_flutter_checked = True  # type: ignore[attr-defined]
     return sub

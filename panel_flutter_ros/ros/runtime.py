@@ -16,7 +16,7 @@ from rclpy.node import Node
 from ..analysis.search import SearchError
 from ..config import ConfigError
 from ..settings import SettingsError
-from .authority import needs_message_info
+from .authority import needs_message_info, set_attribution
 from .entry import ignore_further_signals, install_shutdown_signals, shutdown_requested
 from .params import ParameterError
 
@@ -201,6 +201,8 @@ def run_node(node_cls: Callable[[], Node | Sequence[Node]] | Sequence[Callable[[
             ex = None
             try:
                 try:
+                    # the EventsExecutor cannot pass message info: its nodes' inputs are checked per topic
+                    set_attribution("topic" if executor == "events" else "message")
                     for cls in classes:
                         made = cls()
                         nodes.extend([made] if isinstance(made, Node) else made)
@@ -229,4 +231,5 @@ def run_node(node_cls: Callable[[], Node | Sequence[Node]] | Sequence[Callable[[
         return 0
     finally:
         ignore_further_signals()
+        set_attribution("message")
     return 0
