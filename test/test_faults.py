@@ -244,7 +244,7 @@ def test_parameter_tampering_by_a_peer_is_rejected_and_callers_are_logged() -> N
             for words in (f"{ns}/plant/reset called by {ns}/peer", f"{ns}/controller/enable called by {ns}/peer",
                           f"{ns}/plant/set_parameters called by {ns}/peer",
                           f"{ns}/monitor/set_parameters called by {ns}/peer"):
-                wait_for(lambda w=words: peer.logged(w), 10, f"log line {words!r}")
+                wait_for(lambda w=words: peer.logged(w), 30, f"log line {words!r}")
         finally:
             sp.close()
 

@@ -435,25 +435,29 @@ def test_divergence_guard_holds_reports_error_and_reset_recovers() -> None:
     with ros() as ctx:
         probe = Probe(ctx, ns)
         plant = PlantNode(namespace=ns, context=ctx, parameter_overrides={
-            "lambda": 800.0, "real_time_factor": 0.0, "turbulence_intensity": 50.0, "divergence_limit": 1e-6,
+            "lambda": 800.0, "real_time_factor": 0.0, "turbulence_intensity": 50.0, "divergence_limit": 0.01,
             "publish_rate": 500.0, "turbulence_cutoff": 100.0})
         sp = Spinner(ctx, probe, plant)
         try:
             wait_for(lambda: any(d[1] == 2 and "diverged" in d[2] for d in probe.diag_of("plant")), 30,
                      "ERROR 'diverged' on /diagnostics")
             assert plant.sim.held
-            n = len(probe.states)
-            wait_for(lambda: len(probe.states) > n + 20, 10, "held states")
-            tail = [xvec(m) for m in probe.states[n:]]
+            # the probe may still be reading states from before the hold (the plant runs as fast as possible)
+            def held_tail() -> bool:
+                tail = [xvec(m) for m in probe.states[-20:]]
+                return len(tail) == 20 and all(np.array_equal(tail[0], x) for x in tail)
+
+            wait_for(held_tail, 30, "the held state re-published")
+            tail = [xvec(m) for m in probe.states[-20:]]
             assert all(np.isfinite(x).all() for m in probe.states for x in [xvec(m)])
-            assert all(np.array_equal(tail[0], x) for x in tail), "state not held after divergence"
             w = np.abs(tail[0][: plant.n][plant.structure.model.translation_mask]).max()
             assert 1e-6 < w < 1.0
-            # a stable condition and a limit the turbulence cannot reach, else the run diverges again at once
-            plant.set_parameters([Parameter("lambda", value=100.0), Parameter("divergence_limit", value=0.01)])
+            # a stable condition (divergence_limit is read-only: the 10 mm limit is out of the turbulence's reach
+            # at lambda 100, while the flutter at 800 grows through it within a fraction of a second)
+            assert plant.set_parameters([Parameter("lambda", value=100.0)])[0].successful
             res = probe.call(Trigger, "plant/reset", Trigger.Request())
             assert res.success
-            wait_for(lambda: not plant.sim.held, 10, "reset clears the hold")
+            wait_for(lambda: not plant.sim.held, 30, "reset clears the hold")
         finally:
             sp.close()
 

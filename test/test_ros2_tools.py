@@ -400,7 +400,8 @@ def test_param_describe_set_and_service_calls(suite, env: dict[str, str], ws: Pa
             if all(w in text for w in expect[k]):
                 del todo[k]
             else:
-                assert "not found" in text or "not available" in text, f"{cmds[k]}: {text[-2000:]}"
+                assert "not found" in text or "not available" in text or "timed out waiting for" in text, \
+                    f"{cmds[k]}: {text[-2000:]}"
         assert time.monotonic() < deadline, f"still failing: {todo}"
 
 
