@@ -19,9 +19,11 @@ weigh alike; the poles do not depend on it), and stacks the block Hankel matrix
 whose SVD gives the observability matrix ``O = U_n S_n^{1/2}`` for each model order ``n``;
 ``C = O[:l]``, ``A = O_up^+ O_down`` (shift structure), poles ``mu = eig(A)``,
 ``s = log(mu) / dt`` and mode shapes at the sensors ``C psi`` (scaled back to SI channel units).
-One SVD serves every model order. The sums are recomputed from the ring buffer every
-``recompute_every`` samples (and by :meth:`StreamingSSI.recompute`) so that round-off of the
-running add/subtract (cancellation after a large transient leaves the window) cannot accumulate.
+One SVD and one Cholesky factorization serve every model order: each order's ``A`` is similar to
+a leading block of one matrix (:func:`ssi_poles`), so an order costs one real eigendecomposition.
+The sums are recomputed from the ring buffer every ``recompute_every`` samples (and by
+:meth:`StreamingSSI.recompute`) so that round-off of the running add/subtract (cancellation after
+a large transient leaves the window) cannot accumulate.
 
 **Stabilization and selection.** Poles of orders ``n_min .. n_max`` (step 2) are physical when
 ``Im s > 0``, the damping ratio lies in ``(min_damping, max_damping)`` and the frequency in
@@ -31,7 +33,8 @@ poles are grouped by frequency (gaps > ``freq_tol``), groups that hold two poles
 split by rank within each order (close modes), and groups present in at least
 ``min_stable_fraction`` of the orders are modes. A mode reports the median frequency and damping
 over its group and, as **confidence**, their scatter over the model orders (standard deviation),
-and the shape of the member closest to the median. The two lowest modes give the orientation angle.
+and the shape of the member closest to the median (of tied members the lower frequency). The two
+lowest modes give the orientation angle.
 
 **Orientation angle from sensor shapes.**
 
@@ -56,8 +59,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
+from scipy.linalg.lapack import dgeev, dgesv, dtrtri
 
 from ..analysis.orientation import orientation_angle
 from ..model.sensors import SensorModel
@@ -127,6 +132,13 @@ def _normalize(v: np.ndarray) -> np.ndarray:
     return v * (abs(v[j]) / v[j]) if abs(v[j]) > 0 else v
 
 
+def _median(x: list[float]) -> float:
+    """Median of a short list (as numpy's: the mean of the two middle values for an even count)."""
+    xs = sorted(x)
+    h = len(xs) // 2
+    return xs[h] if len(xs) % 2 else (xs[h - 1] + xs[h]) / 2
+
+
 def hankel_from_correlations(R: np.ndarray, p: int) -> np.ndarray:
     """Block Hankel ``[R_{a+b+1}]`` (p l, p l) from correlations R (>= 2p, l, l) (lag 0 first)."""
     l = R.shape[1]
@@ -134,39 +146,85 @@ def hankel_from_correlations(R: np.ndarray, p: int) -> np.ndarray:
     return R[idx].transpose(0, 2, 1, 3).reshape(p * l, p * l)
 
 
-def ssi_poles(H: np.ndarray, l: int, orders: Sequence[int], dt: float,
-              svd: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-              ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray, list[np.ndarray]]:
-    """Poles, channel shapes and modal contributions per model order from a block Hankel matrix (shift algorithm).
+@dataclass(frozen=True)
+class PoleSet:
+    """Candidate poles of every model order, flat: the ``Im mu > 0`` half of each conjugate pair.
 
-    Returns per order the continuous eigenvalues ``log(mu)/dt`` (n,), shapes ``C psi`` (l, n)
-    (all poles, both halves of conjugate pairs) and contributions (n,) of each pole to the lag-1
-    correlation matrix (``|C psi_j| |(Psi^-1 G)_j|``), and the singular values of H.
+    Sorted by order, then in LAPACK's order within an order. Shapes have any scale (MAC and the
+    selection are scale-free); ``contribution`` is relative to the order's strongest pole (over all
+    its poles, real ones included).
+    """
+
+    s: np.ndarray  # (m,) continuous eigenvalues [1/s]
+    order_index: np.ndarray  # (m,) index into the model orders
+    shapes: np.ndarray  # (l, m) complex channel shapes
+    contribution: np.ndarray  # (m,)
+
+
+def ssi_poles(H: np.ndarray, l: int, orders: Sequence[int], dt: float, channel_scale: np.ndarray | None = None,
+              svd: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[PoleSet, np.ndarray]:
+    """Poles, channel shapes and modal contributions of every model order from a block Hankel matrix (shift algorithm).
+
+    Returns the :class:`PoleSet` (contributions: ``|C psi_j| |(Psi^-1 G)_j|`` of each pole to the
+    lag-1 correlation matrix, relative to the order's largest) and the singular values of H.
+    ``channel_scale`` (l,) multiplies the shapes' rows (back to SI channel units).
     """
     if svd is None:
         U, sv, Vt = np.linalg.svd(H)
     else:
         U, sv, Vt = svd
-    n_top = int(min(max(orders), len(sv), H.shape[0] - l))
+    n_top = int(min(np.max(orders), len(sv), H.shape[0] - l))
     # Shift equation O_up A = O_down with O = U_n S_n^(1/2): A is similar to W_n = Gu_n^-1 Hu_n, the
     # leading blocks of Gu = U_up^T U_up and Hu = U_up^T U_down (U_up nearly orthonormal: well
-    # conditioned), so one pair of products serves every order; the eigenvectors of A are
-    # S^-1/2 psi' and the channel shapes C S^-1/2 psi' = U[:l] psi'.
+    # conditioned). With the Cholesky factor Gu = L L^T (L_n = L[:n, :n] is that of Gu_n), W_n is
+    # similar to B_n = L_n^-1 Hu_n L_n^-T, the leading block of the one matrix B = L^-1 Hu L^-T
+    # (triangular factors keep leading blocks): one factorization serves every order and each order
+    # costs one real eigendecomposition. The eigenvectors psi' of B_n give W_n's, L_n^-T psi', the
+    # channel shapes U[:l, :n] L_n^-T psi' = (U[:l] L^-T)[:, :n] psi' and Psi^-1 G = Psi'^-1 L_n^T G.
     Uu, Ud = U[:-l, :n_top], U[l:, :n_top]
-    Gu, Hu = Uu.T @ Uu, Uu.T @ Ud
+    L = np.linalg.cholesky(Uu.T @ Uu)
+    Li, info = dtrtri(L, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("singular Cholesky factor of U_up^T U_up")
+    B = Li @ (Uu.T @ Ud) @ Li.T
+    Cu = U[:l, :n_top] @ Li.T
     SV = sv[:n_top, None] * Vt[:n_top, :l]  # S^(1/2) G with G = S^(1/2) V^T[:, :l] (controllability block)
-    lam_list, shp_list, con_list = [], [], []
-    for n in orders:
-        n = int(min(n, n_top))
-        mu, Psi = np.linalg.eig(np.linalg.solve(Gu[:n, :n], Hu[:n, :n]))
-        ok = np.abs(mu) > 1e-300
-        mu, Psi = mu[ok], Psi[:, ok]
-        lam_list.append(np.log(mu.astype(complex)) / dt)
-        phi = U[:l, :n] @ Psi
-        shp_list.append(phi)
-        # modal contribution to the lag-1 correlations R_1 = C G: |C psi_j| |(psi^-1 G)_j|
-        con_list.append(np.linalg.norm(phi, axis=0) * np.linalg.norm(np.linalg.solve(Psi, SV[:n]), axis=1))
-    return lam_list, shp_list, sv, con_list
+    ns = np.minimum(np.asarray(orders, dtype=int), n_top)
+    K, N = len(ns), int(ns.max())
+    WR, WI, VR, X = np.zeros((K, N)), np.zeros((K, N)), np.zeros((K, N, N)), np.zeros((K, N, l))
+    for j, n in enumerate(ns.tolist()):
+        wr, wi, _, vr, info = dgeev(B[:n, :n], compute_vl=0)
+        if info == 0:
+            *_, X[j, :n], info = dgesv(vr, L[:n, :n].T @ SV[:n])
+        if info != 0:
+            raise np.linalg.LinAlgError(f"eigendecomposition failed at model order {n} (LAPACK info {info})")
+        WR[j, :n], WI[j, :n], VR[j, :n, :n] = wr, wi, vr
+    valid = np.arange(N)[None, :] < ns[:, None]  # (K, N) columns of each order
+    # LAPACK returns a complex pair as consecutive real columns (re, im) with Im mu > 0 first:
+    # psi = v_re + i v_im, its conjugate v_re - i v_im. Norms then follow in real arithmetic:
+    # |C psi|^2 = |C v_re|^2 + |C v_im|^2, and the rows of Psi^-1 G for the pair are
+    # (x_re -/+ i x_im) / 2 with X = V^-1 L^T G.
+    first = WI > 0
+    second = np.zeros_like(first)
+    second[:, 1:] = first[:, :-1]
+    P = Cu[:, :N] @ VR  # (K, l, N)
+    pn2, xn2 = np.einsum("kij,kij->kj", P, P), np.einsum("kij,kij->ki", X, X)
+
+    def pair_sum(a: np.ndarray) -> np.ndarray:
+        out = a.copy()
+        out[:, :-1] += np.where(first[:, :-1], a[:, 1:], 0.0)
+        out[:, 1:] += np.where(second[:, 1:], a[:, :-1], 0.0)
+        return out
+
+    contrib = np.sqrt(pair_sum(pn2) * pair_sum(xn2)) * np.where(first | second, 0.5, 1.0) * valid
+    cmax = contrib.max(axis=1)
+    jj, kk = np.nonzero(first)
+    shapes = (P[jj, :, kk] + 1j * P[jj, :, kk + 1]).T
+    if channel_scale is not None:
+        shapes = channel_scale[:, None] * shapes
+    rel = np.divide(contrib[jj, kk], cmax[jj], out=np.ones(len(jj)), where=cmax[jj] > 0)
+    s = np.log(WR[jj, kk] + 1j * WI[jj, kk]) / dt
+    return PoleSet(s, jj, shapes, rel), sv
 
 
 @dataclass
@@ -183,76 +241,61 @@ class StabilizationSettings:
     min_contribution: float = 0.005  # relative to the order's strongest pole
 
 
-def select_modes(orders: Sequence[int], poles: list[np.ndarray], shapes: list[np.ndarray], dt: float,
-                 st: StabilizationSettings,
-                 contributions: list[np.ndarray] | None = None) -> tuple[list[IdentifiedMode], list[np.ndarray]]:
-    """Stable modes from per-order poles/shapes (stabilization diagram). Returns (modes, physical poles per order).
+def select_modes(orders: Sequence[int], poles: PoleSet, dt: float,
+                 st: StabilizationSettings) -> tuple[list[IdentifiedMode], list[np.ndarray]]:
+    """Stable modes from every order's poles (stabilization diagram). Returns (modes, physical poles per order).
 
-    ``contributions`` per order (n,): poles contributing less than ``min_contribution`` of the
-    order's largest are dropped as noise modes.
+    Poles contributing less than ``min_contribution`` of their order's largest are dropped as noise modes.
     """
     nyq = 0.5 / dt
     f_hi = min(st.freq_range_hz[1], 0.98 * nyq)
-    phys_s, phys_v = [], []
-    for j, (s, V) in enumerate(zip(poles, shapes, strict=True)):
-        mag = np.abs(s)
-        zeta = np.divide(-s.real, mag, out=np.ones_like(mag), where=mag > 0)
-        f = mag / (2 * np.pi)
-        keep = ((s.imag > 1e-9 * mag) & (zeta > st.min_damping) & (zeta < st.max_damping)
-                & (f >= st.freq_range_hz[0]) & (f <= f_hi))
-        if contributions is not None and len(s):
-            c = contributions[j]
-            keep &= c >= st.min_contribution * c.max()
-        phys_s.append(s[keep])
-        phys_v.append(V[:, keep])
-    # stable poles: a match in the next lower order
-    members: list[tuple[float, float, int, complex, np.ndarray]] = []  # (f, zeta, order index, s, shape)
-    for j in range(1, len(orders)):
-        s_lo, v_lo, s_hi, v_hi = phys_s[j - 1], phys_v[j - 1], phys_s[j], phys_v[j]
-        if not len(s_lo) or not len(s_hi):
-            continue
-        f_lo, f_hi = np.abs(s_lo) / (2 * np.pi), np.abs(s_hi) / (2 * np.pi)
-        z_lo, z_hi = -s_lo.real / np.abs(s_lo), -s_hi.real / np.abs(s_hi)
-        cross = np.abs(v_hi.conj().T @ v_lo) ** 2  # MAC matrix (hi, lo)
-        macs = cross / np.outer(np.einsum("ij,ij->j", v_hi.conj(), v_hi).real,
-                                np.einsum("ij,ij->j", v_lo.conj(), v_lo).real)
-        ok = ((np.abs(f_lo[None] - f_hi[:, None]) <= st.freq_tol * f_hi[:, None])
-              & (np.abs(z_lo[None] - z_hi[:, None]) <= st.damping_tol) & (macs >= st.mac_tol)).any(axis=1)
-        members.extend((f_hi[i], z_hi[i], j, s_hi[i], v_hi[:, i]) for i in np.flatnonzero(ok))
-    if not members:
+    s = poles.s
+    mag = np.abs(s)
+    zeta = np.divide(-s.real, mag, out=np.ones_like(mag), where=mag > 0)
+    f = mag / (2 * np.pi)
+    keep = ((s.imag > 1e-9 * mag) & (zeta > st.min_damping) & (zeta < st.max_damping)
+            & (f >= st.freq_range_hz[0]) & (f <= f_hi) & (poles.contribution >= st.min_contribution))
+    s, f, zeta, oi, V = s[keep], f[keep], zeta[keep], poles.order_index[keep], poles.shapes[:, keep]
+    bounds = [0, *np.searchsorted(oi, np.arange(1, len(orders))).tolist(), len(oi)]
+    phys_s = [s[i:j] for i, j in pairwise(bounds)]
+    # stable poles: a match in the next lower order in frequency and damping, then MAC (candidate pairs only)
+    hi, lo = np.nonzero((oi[:, None] == oi[None, :] + 1) & (np.abs(f[None, :] - f[:, None]) <= st.freq_tol * f[:, None])
+                        & (np.abs(zeta[None, :] - zeta[:, None]) <= st.damping_tol))
+    Vn = V / np.sqrt(np.einsum("ij,ij->j", V.conj(), V).real)
+    macs = np.abs(np.einsum("ij,ij->j", Vn[:, hi].conj(), Vn[:, lo])) ** 2
+    members = np.unique(hi[macs >= st.mac_tol])  # flat order: by model order, then LAPACK's
+    if not len(members):
         return [], phys_s
-    members.sort(key=lambda m: m[0])
-    groups: list[list] = [[members[0]]]
-    for m in members[1:]:
-        if m[0] - groups[-1][-1][0] > st.freq_tol * m[0]:
-            groups.append([m])
+    members = members[np.argsort(f[members], kind="stable")]
+    # the rest on Python lists: a few dozen members, where per-call numpy overhead would dominate
+    ml, fl, zl, ol = members.tolist(), f[members].tolist(), zeta[members].tolist(), oi[members].tolist()
+    groups: list[list[int]] = [[0]]  # positions in the member lists, grouped at frequency gaps
+    for i in range(1, len(ml)):
+        if fl[i] - fl[i - 1] > st.freq_tol * fl[i]:
+            groups.append([i])
         else:
-            groups[-1].append(m)
-    split: list[list] = []
+            groups[-1].append(i)
+    split: list[list[int]] = []
     for g in groups:
-        per_order: dict[int, list] = {}
-        for m in g:
-            per_order.setdefault(m[2], []).append(m)
-        k = max(len(v) for v in per_order.values())
-        if k == 1:
-            split.append(g)
-            continue
-        parts: list[list] = [[] for _ in range(k)]
-        for ms in per_order.values():  # close modes: rank within each order (sorted by frequency)
-            for r, m in enumerate(sorted(ms, key=lambda m: m[0])):
-                parts[r if len(ms) == k else min(r, k - 1)].append(m)
-        split.extend(p for p in parts if p)
+        rank, seen = [], {}
+        for i in g:  # close modes: rank within each order (g is sorted by frequency)
+            rank.append(seen.get(ol[i], 0))
+            seen[ol[i]] = rank[-1] + 1
+        k = max(seen.values())
+        split.extend([g] if k == 1 else ([i for i, r in zip(g, rank, strict=True) if r == q] for q in range(k)))
     n_orders = len(orders) - 1
     modes = []
     for g in split:
         if len(g) < st.min_stable_fraction * n_orders:
             continue
-        f = np.array([m[0] for m in g])
-        z = np.array([m[1] for m in g])
-        fm, zm = float(np.median(f)), float(np.median(z))
-        rep = g[int(np.argmin(np.abs(f - fm) / fm + np.abs(z - zm)))]
-        modes.append(IdentifiedMode(fm, zm, float(np.std(f)), float(np.std(z)), _normalize(rep[4]), complex(rep[3]),
-                                    len(g)))
+        fg, zg = [fl[i] for i in g], [zl[i] for i in g]
+        fm, zm = _median(fg), _median(zg)
+        fs, zs = np.std([fg, zg], axis=1).tolist()
+        dist = [abs(x - fm) / fm + abs(y - zm) for x, y in zip(fg, zg, strict=True)]
+        # exact ties are common (even count: the two middle members in f and zeta): the lower frequency
+        tie = min(dist) * (1 + 1e-9) + 1e-15
+        rep = ml[g[next(i for i, x in enumerate(dist) if x <= tie)]]
+        modes.append(IdentifiedMode(fm, zm, fs, zs, _normalize(V[:, rep]), complex(s[rep]), len(g)))
     modes.sort(key=lambda m: m.frequency_hz)
     return modes, phys_s
 
@@ -273,7 +316,7 @@ class StreamingSSI:
     recompute_every : rebuild the sums from the buffer every this many samples (default 10 windows).
 
     Cost: :meth:`push` ``O(p l^2)``; :meth:`identify` one SVD of ``p l`` plus a small eigenproblem
-    per order.
+    per order (that is most of it: ~1.2 ms of ~2.5 ms for orders 4..32, ``bench/identification.py``).
     """
 
     def __init__(self, dt: float, n_channels: int, *, window: int = 2000, block_rows: int = 8,
@@ -450,9 +493,8 @@ def identify_from_correlations(R: np.ndarray, p: int, orders: Sequence[int], dt:
     d = np.sqrt(np.maximum(np.diagonal(R[0]).copy(), 1e-300))
     Rs = R / d[None, :, None] / d[None, None, :]
     H = hankel_from_correlations(Rs, p)
-    poles, shapes, sv, contrib = ssi_poles(H, l, orders, dt)
-    shapes = [d[:, None] * V for V in shapes]  # back to SI channel units
-    modes, phys = select_modes(orders, poles, shapes, dt, st, contrib)
+    poles, sv = ssi_poles(H, l, orders, dt, channel_scale=d)  # shapes back in SI channel units
+    modes, phys = select_modes(orders, poles, dt, st)
     angle = sensor_angle(modes[0].shape, modes[1].shape, angle_weights) if len(modes) >= 2 else None
     return SSIResult(modes, np.asarray(orders), phys, sv, n_samples, dt, angle)
 
