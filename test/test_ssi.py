@@ -73,6 +73,35 @@ def test_running_sums_equal_the_batch_correlations():
     np.testing.assert_allclose(ra.frequencies_hz, rr.frequencies_hz, rtol=1e-9)
 
 
+def test_pushed_samples_count_and_enter_the_sums_between_extends_reads_and_resets():
+    # push() gathers samples into blocks; every reader must see them, in time order with extend().
+    Y = synthetic(3000)
+    est = StreamingSSI(DT, 5, window=1000)
+    k = 0
+    for n_push, n_ext in ((37, 100), (200, 0), (1, 450), (700, 3), (64, 0), (5, 1)):
+        for y in Y[k : k + n_push]:
+            est.push(y)
+        if n_ext:
+            est.extend(Y[k + n_push : k + n_push + n_ext])
+        k += n_push + n_ext
+        assert est.n_samples == min(k, 1000)
+        ref = StreamingSSI(DT, 5, window=1000)
+        ref.extend(Y[max(0, k - 1000) : k])
+        scale = np.abs(ref.correlations()).max()
+        assert np.abs(est.correlations() - ref.correlations()).max() < 1e-12 * scale
+    for y in Y[k : k + 10]:
+        est.push(y)
+    est.recompute()  # the drift guard with samples pending
+    ref = StreamingSSI(DT, 5, window=1000)
+    ref.extend(Y[k + 10 - 1000 : k + 10])
+    assert np.abs(est.correlations() - ref.correlations()).max() < 1e-12 * np.abs(ref.correlations()).max()
+    est.push(Y[0])
+    est.reset()
+    assert est.n_samples == 0
+    with pytest.raises(NotReady, match="0 of 1000"):
+        est.identify()
+
+
 def test_not_ready_and_bad_input():
     est = StreamingSSI(DT, 5, window=1000)
     with pytest.raises(NotReady, match="0 of 1000"):

@@ -70,6 +70,9 @@ from ..model.sensors import SensorModel
 _EPS = float(np.finfo(float).eps)
 
 
+PENDING_BLOCK = 64  # pushed samples gathered before they enter the correlation sums as one block
+
+
 class NotReady(RuntimeError):  # noqa: N818 -- same name as the DMD estimator's
     """Raised by :meth:`StreamingSSI.identify` while the window holds too few samples."""
 
@@ -361,20 +364,21 @@ class StreamingSSI:
     def reset(self) -> None:
         """Forget all samples (after a gap, a change of rate or of the layout)."""
         # Each sample is stored twice (slots j and j + window) so that any run of up to ``window``
-        # consecutive samples is a contiguous slice (no modulo gathers per push).
+        # consecutive samples is a contiguous slice (no modulo gathers).
         self._buf = np.zeros((2 * self.window, self.l))
         self._head = 0
         self._count = 0
         self._R = np.zeros((self.max_lag + 1, self.l, self.l))
         self._since = 0
+        self._pending: list[np.ndarray] = []  # pushed samples not yet in the sums (see push)
 
     @property
     def n_samples(self) -> int:
-        return self._count
+        return min(self._count + len(self._pending), self.window)
 
     @property
     def ready(self) -> bool:
-        return self._count >= self.min_samples
+        return self.n_samples >= self.min_samples
 
     @property
     def window_seconds(self) -> float:
@@ -385,13 +389,9 @@ class StreamingSSI:
         base = (self._head - self._count) % self.window
         return self._buf[base + start : base + stop]
 
-    def _store(self, y: np.ndarray) -> None:
-        self._buf[self._head] = y
-        self._buf[self._head + self.window] = y
-        self._head = (self._head + 1) % self.window
-
     def correlations(self) -> np.ndarray:
         """Unbiased correlation estimates ``R_i / (N - i)`` (2p + 1, l, l), lag 0 first."""
+        self._flush()
         N = self._count
         counts = np.maximum(N - np.arange(self.max_lag + 1), 1)
         return self._R / counts[:, None, None]
@@ -399,25 +399,26 @@ class StreamingSSI:
     # --- input ---------------------------------------------------------------------------
 
     def push(self, y: np.ndarray) -> None:
-        """Add one sample (l,) [SI per channel]; ValueError on wrong shape or non-finite values (no change)."""
-        y = np.asarray(y, dtype=float)
+        """Add one sample (l,) [SI per channel]; ValueError on wrong shape or non-finite values (no change).
+
+        The sample's products enter the sums with the next :data:`PENDING_BLOCK` - 1 pushes, or
+        when the sums are read (:meth:`correlations`, :meth:`identify`), as one :meth:`extend`
+        block: the same sums, with numpy's per-call overhead paid once per block, not per sample.
+        """
+        y = np.array(y, dtype=float)  # a copy: the caller may reuse its array
         if y.shape != (self.l,):
             raise ValueError(f"sample must have shape ({self.l},), got {y.shape}")
         if not np.isfinite(y).all():
             raise ValueError("sample contains NaN or inf")
-        L, R = self.max_lag, self._R
-        if self._count == self.window:  # the oldest sample leaves: its products with the L newer ones
-            old = self._rows(0, L + 1)
-            R -= old[:, :, None] * old[0][None, None, :]
-            self._count -= 1  # its slot is the next write position (head)
-        c = self._count
-        k = min(L, c)
-        R[0] += np.outer(y, y)
-        if k:  # products with the k newest stored samples, newest first
-            R[1 : k + 1] += y[None, :, None] * self._rows(c - k, c)[::-1, None, :]
-        self._store(y)
-        self._count = c + 1
-        self._tick(1)
+        self._pending.append(y)
+        if len(self._pending) >= PENDING_BLOCK:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._pending:
+            Y = np.array(self._pending)
+            self._pending = []
+            self._extend(Y)
 
     def extend(self, Y: np.ndarray) -> None:
         """Add a block of samples (k, l) in time order (vectorized; the same sums as repeated :meth:`push`)."""
@@ -426,6 +427,10 @@ class StreamingSSI:
             raise ValueError(f"sample block must have shape (k, {self.l}), got {Y.shape}")
         if not np.isfinite(Y).all():
             raise ValueError("sample block contains NaN or inf")
+        self._flush()
+        self._extend(Y)
+
+    def _extend(self, Y: np.ndarray) -> None:
         b = len(Y)
         if b == 0:
             return
@@ -458,6 +463,7 @@ class StreamingSSI:
 
     def recompute(self) -> None:
         """Rebuild the correlation sums exactly from the buffer (``O(N p l^2)``)."""
+        self._flush()
         Z = self._rows(0, self._count)
         N = len(Z)
         for i in range(self.max_lag + 1):
@@ -470,7 +476,7 @@ class StreamingSSI:
     def identify(self) -> SSIResult:
         """Modes of the current window; :class:`NotReady` until ``min_samples`` samples are in."""
         if not self.ready:
-            raise NotReady(f"{self._count} of {self.min_samples} samples in the window")
+            raise NotReady(f"{self.n_samples} of {self.min_samples} samples in the window")
         return identify_from_correlations(self.correlations(), self.p, self.orders, self.dt, self.settings,
                                           self.angle_weights(), self._count)
 
