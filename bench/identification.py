@@ -16,8 +16,8 @@ the default 9-accelerometer layout (acc9) at 5 % noise, 2 kHz, cut into ``--wind
 1 s windows. The same windows are identified by
 
 * this package's streaming SSI-cov (:class:`~panel_flutter_ros.monitoring.ssi.StreamingSSI`;
-  the time is one ``identify()`` from the running sums plus the 200 ``push()`` calls between two
-  updates at 10 updates/s),
+  the time is one ``identify()`` from the running sums; the 200 ``push()`` calls between two
+  updates at 10 updates/s are timed separately and reported with it as the whole update),
 * koma-python ``koma.oma.covssi`` + ``find_stable_poles`` (covariance SSI, same block rows and orders),
 * pyEMA (sdypy-EMA) LSCF on half power spectra (FFT of the positive-lag correlations to the
   strongest channel, exponential window, damping corrected), poles picked nearest the model's,
@@ -29,8 +29,11 @@ and every mode is matched to the model's two lowest modes (nearest frequency). P
 mean and scatter (std over the windows) of frequency and damping, the MAC of the identified shape
 with the model's shape at the sensors, and the best and median time per identification over the
 windows (the streaming estimators: one ``identify()`` from the running sums; the per-sample
-``push()`` cost, paid as samples arrive, is printed separately; the libraries: the whole
-identification from the window's samples, as they offer no streaming form).
+``push()`` cost, paid as samples arrive, is printed separately, and the ratio to koma is printed
+for ``identify()`` alone and for the whole update, ``identify()`` + 200 ``push()``; the libraries:
+the whole identification from the window's samples, as they offer no streaming form). All methods
+run in one process, so they share the BLAS thread limits, which are printed (set them with
+``OPENBLAS_NUM_THREADS``; on a busy 2-core machine 1 is fastest for everything here).
 """
 
 from __future__ import annotations
@@ -343,6 +346,18 @@ def _dmd_full(X: np.ndarray, model, f_model: np.ndarray) -> tuple[list, float, l
     return ours, t_ours, lib, t_lib
 
 
+def blas_threads() -> str:
+    """The BLAS libraries loaded and their thread counts (every method here shares them)."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return f"OPENBLAS_NUM_THREADS = {os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}"
+    pools = [f"{p['internal_api']} {p.get('version', '')} ({p['num_threads']} threads)" for p in threadpool_info()
+             if p.get("user_api") == "blas"]
+    return (f"OPENBLAS_NUM_THREADS = {os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; BLAS: "
+            + ", ".join(pools))
+
+
 def libraries(args: argparse.Namespace) -> None:
     missing: set[str] = set()
     methods = ["streaming SSI-cov (this package)", "koma-python covssi", "pyEMA LSCF (half spectra)",
@@ -403,7 +418,12 @@ def libraries(args: argparse.Namespace) -> None:
               f"{np.min(times[methods[1]]) / np.min(times[methods[0]]):.1f}, pyEMA / streaming SSI: "
               f"{np.min(times[methods[2]]) / np.min(times[methods[0]]):.1f}, pyDMD DMD / streaming DMD: "
               f"{np.min(times[methods[5]]) / np.min(times[methods[4]]):.1f}")
+        upd = [t + p for t, p in zip(times[methods[0]], PUSH_TIMES, strict=True)]
+        print(f"streaming SSI whole update (identify() + 200 push()): {1e3 * np.min(upd):.2f} "
+              f"({1e3 * np.median(upd):.2f}) ms best (median); ratio of best times koma / whole update: "
+              f"{np.min(times[methods[1]]) / np.min(upd):.1f}")
         PUSH_TIMES.clear()
+    print(f"\nthreads (all methods, one process): {blas_threads()}")
     for m in sorted(missing):
         print(f"skipped {m}")
 

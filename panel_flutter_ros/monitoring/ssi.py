@@ -57,6 +57,7 @@ lowest modes give the orientation angle.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
@@ -130,9 +131,11 @@ def mac(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
-    v = v / max(np.linalg.norm(v), 1e-300)
-    j = int(np.argmax(np.abs(v)))
-    return v * (abs(v[j]) / v[j]) if abs(v[j]) > 0 else v
+    """Unit norm, largest entry real positive."""
+    a = np.abs(v)
+    j = int(a.argmax())
+    n = max(math.sqrt(a @ a), 1e-300)
+    return v * (abs(v[j]) / (v[j] * n)) if a[j] > 0 else v / n
 
 
 def _median(x: list[float]) -> float:
@@ -140,6 +143,12 @@ def _median(x: list[float]) -> float:
     xs = sorted(x)
     h = len(xs) // 2
     return xs[h] if len(xs) % 2 else (xs[h - 1] + xs[h]) / 2
+
+
+def _std(x: list[float]) -> float:
+    """Population standard deviation of a short list (``np.std``)."""
+    m = sum(x) / len(x)
+    return math.sqrt(sum((v - m) ** 2 for v in x) / len(x))
 
 
 def hankel_from_correlations(R: np.ndarray, p: int) -> np.ndarray:
@@ -261,9 +270,15 @@ def select_modes(orders: Sequence[int], poles: PoleSet, dt: float,
     s, f, zeta, oi, V = s[keep], f[keep], zeta[keep], poles.order_index[keep], poles.shapes[:, keep]
     bounds = [0, *np.searchsorted(oi, np.arange(1, len(orders))).tolist(), len(oi)]
     phys_s = [s[i:j] for i, j in pairwise(bounds)]
-    # stable poles: a match in the next lower order in frequency and damping, then MAC (candidate pairs only)
-    hi, lo = np.nonzero((oi[:, None] == oi[None, :] + 1) & (np.abs(f[None, :] - f[:, None]) <= st.freq_tol * f[:, None])
-                        & (np.abs(zeta[None, :] - zeta[:, None]) <= st.damping_tol))
+    # stable poles: a match in the next lower order in frequency and damping, then MAC. The pairs
+    # (hi in order j, lo in order j - 1) are the blocks next to the diagonal of the flat list.
+    counts = np.diff(bounds)
+    n_lo = np.where(oi > 0, counts[oi - 1], 0)
+    hi = np.repeat(np.arange(len(oi)), n_lo)
+    start = np.cumsum(n_lo) - n_lo
+    lo = np.repeat(np.asarray(bounds)[oi - 1] - start, n_lo) + np.arange(len(hi))
+    near = (np.abs(f[lo] - f[hi]) <= st.freq_tol * f[hi]) & (np.abs(zeta[lo] - zeta[hi]) <= st.damping_tol)
+    hi, lo = hi[near], lo[near]
     Vn = V / np.sqrt(np.einsum("ij,ij->j", V.conj(), V).real)
     macs = np.abs(np.einsum("ij,ij->j", Vn[:, hi].conj(), Vn[:, lo])) ** 2
     members = np.unique(hi[macs >= st.mac_tol])  # flat order: by model order, then LAPACK's
@@ -293,7 +308,7 @@ def select_modes(orders: Sequence[int], poles: PoleSet, dt: float,
             continue
         fg, zg = [fl[i] for i in g], [zl[i] for i in g]
         fm, zm = _median(fg), _median(zg)
-        fs, zs = np.std([fg, zg], axis=1).tolist()
+        fs, zs = _std(fg), _std(zg)
         dist = [abs(x - fm) / fm + abs(y - zm) for x, y in zip(fg, zg, strict=True)]
         # exact ties are common (even count: the two middle members in f and zeta): the lower frequency
         tie = min(dist) * (1 + 1e-9) + 1e-15
