@@ -456,19 +456,24 @@ class StreamingSSI:
             return
         L, c = self.max_lag, self._count
         r = max(0, c + b - self.window)  # samples leaving
-        E = np.vstack([self._rows(0, c), Y])
         R = self._R
+        if r:  # pairs (j + i, j) with j leaving, j + i in the old buffer
+            Eo = self._rows(0, min(r + L, c))
+            for i in range(L + 1):
+                ri = min(r, c - i)
+                if ri > 0:
+                    R[i] -= Eo[i : i + ri].T @ Eo[:ri]
+        # pairs (m, m - i) with m new, m - i staying: the new block and the L newest staying samples
+        t0 = max(r, c - L)
+        En = np.vstack([self._rows(t0, c), Y])
         for i in range(L + 1):
-            ri = min(r, c - i)
-            if ri > 0:  # pairs (j + i, j) with j leaving, j + i in the old buffer
-                R[i] -= E[i : i + ri].T @ E[:ri]
-            lo = max(c, r + i)
-            if lo < c + b:  # pairs (m, m - i) with m new, m - i staying
-                R[i] += E[lo : c + b].T @ E[lo - i : c + b - i]
-        keep = E[-min(self.window, c + b - r) :]
-        self._buf[: len(keep)] = keep
-        self._buf[self.window : self.window + len(keep)] = keep
-        self._head, self._count = len(keep) % self.window, len(keep)
+            lo = max(c, r + i) - t0
+            if lo < len(En):
+                R[i] += En[lo:].T @ En[lo - i : len(En) - i]
+        slots = (self._head + np.arange(b)) % self.window  # ring positions, each sample stored twice
+        self._buf[slots] = Y
+        self._buf[slots + self.window] = Y
+        self._head, self._count = (self._head + b) % self.window, c + b - r
         self._tick(b)
 
     def _tick(self, b: int) -> None:
