@@ -334,7 +334,7 @@ class StreamingSSI:
     recompute_every : rebuild the sums from the buffer every this many samples (default 10 windows).
 
     Cost: :meth:`push` ``O(p l^2)``; :meth:`identify` one SVD of ``p l`` plus a small eigenproblem
-    per order (that is most of it: ~1.2 ms of ~2.5 ms for orders 4..32, ``bench/identification.py``).
+    per order (the largest part: ~1.2 ms of ~3.3 ms for orders 4..32 and 9 channels, docs/sensors.md).
     """
 
     def __init__(self, dt: float, n_channels: int, *, window: int = 2000, block_rows: int = 8,
