@@ -19,9 +19,11 @@ weigh alike; the poles do not depend on it), and stacks the block Hankel matrix
 whose SVD gives the observability matrix ``O = U_n S_n^{1/2}`` for each model order ``n``;
 ``C = O[:l]``, ``A = O_up^+ O_down`` (shift structure), poles ``mu = eig(A)``,
 ``s = log(mu) / dt`` and mode shapes at the sensors ``C psi`` (scaled back to SI channel units).
-One SVD serves every model order. The sums are recomputed from the ring buffer every
-``recompute_every`` samples (and by :meth:`StreamingSSI.recompute`) so that round-off of the
-running add/subtract (cancellation after a large transient leaves the window) cannot accumulate.
+One SVD and one Cholesky factorization serve every model order: each order's ``A`` is similar to
+a leading block of one matrix (:func:`ssi_poles`), so an order costs one real eigendecomposition.
+The sums are recomputed from the ring buffer every ``recompute_every`` samples (and by
+:meth:`StreamingSSI.recompute`) so that round-off of the running add/subtract (cancellation after
+a large transient leaves the window) cannot accumulate.
 
 **Stabilization and selection.** Poles of orders ``n_min .. n_max`` (step 2) are physical when
 ``Im s > 0``, the damping ratio lies in ``(min_damping, max_damping)`` and the frequency in
@@ -31,7 +33,8 @@ poles are grouped by frequency (gaps > ``freq_tol``), groups that hold two poles
 split by rank within each order (close modes), and groups present in at least
 ``min_stable_fraction`` of the orders are modes. A mode reports the median frequency and damping
 over its group and, as **confidence**, their scatter over the model orders (standard deviation),
-and the shape of the member closest to the median. The two lowest modes give the orientation angle.
+and the shape of the member closest to the median (of tied members the lower frequency). The two
+lowest modes give the orientation angle.
 
 **Orientation angle from sensor shapes.**
 
@@ -54,15 +57,21 @@ and the shape of the member closest to the median. The two lowest modes give the
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
+from scipy.linalg.lapack import dgeev, dgesv, dtrtri
 
 from ..analysis.orientation import orientation_angle
 from ..model.sensors import SensorModel
 
 _EPS = float(np.finfo(float).eps)
+
+
+PENDING_BLOCK = 64  # pushed samples gathered before they enter the correlation sums as one block
 
 
 class NotReady(RuntimeError):  # noqa: N818 -- same name as the DMD estimator's
@@ -122,9 +131,24 @@ def mac(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
-    v = v / max(np.linalg.norm(v), 1e-300)
-    j = int(np.argmax(np.abs(v)))
-    return v * (abs(v[j]) / v[j]) if abs(v[j]) > 0 else v
+    """Unit norm, largest entry real positive."""
+    a = np.abs(v)
+    j = int(a.argmax())
+    n = max(math.sqrt(a @ a), 1e-300)
+    return v * (abs(v[j]) / (v[j] * n)) if a[j] > 0 else v / n
+
+
+def _median(x: list[float]) -> float:
+    """Median of a short list (as numpy's: the mean of the two middle values for an even count)."""
+    xs = sorted(x)
+    h = len(xs) // 2
+    return xs[h] if len(xs) % 2 else (xs[h - 1] + xs[h]) / 2
+
+
+def _std(x: list[float]) -> float:
+    """Population standard deviation of a short list (``np.std``)."""
+    m = sum(x) / len(x)
+    return math.sqrt(sum((v - m) ** 2 for v in x) / len(x))
 
 
 def hankel_from_correlations(R: np.ndarray, p: int) -> np.ndarray:
@@ -134,39 +158,85 @@ def hankel_from_correlations(R: np.ndarray, p: int) -> np.ndarray:
     return R[idx].transpose(0, 2, 1, 3).reshape(p * l, p * l)
 
 
-def ssi_poles(H: np.ndarray, l: int, orders: Sequence[int], dt: float,
-              svd: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-              ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray, list[np.ndarray]]:
-    """Poles, channel shapes and modal contributions per model order from a block Hankel matrix (shift algorithm).
+@dataclass(frozen=True)
+class PoleSet:
+    """Candidate poles of every model order, flat: the ``Im mu > 0`` half of each conjugate pair.
 
-    Returns per order the continuous eigenvalues ``log(mu)/dt`` (n,), shapes ``C psi`` (l, n)
-    (all poles, both halves of conjugate pairs) and contributions (n,) of each pole to the lag-1
-    correlation matrix (``|C psi_j| |(Psi^-1 G)_j|``), and the singular values of H.
+    Sorted by order, then in LAPACK's order within an order. Shapes have any scale (MAC and the
+    selection are scale-free); ``contribution`` is relative to the order's strongest pole (over all
+    its poles, real ones included).
+    """
+
+    s: np.ndarray  # (m,) continuous eigenvalues [1/s]
+    order_index: np.ndarray  # (m,) index into the model orders
+    shapes: np.ndarray  # (l, m) complex channel shapes
+    contribution: np.ndarray  # (m,)
+
+
+def ssi_poles(H: np.ndarray, l: int, orders: Sequence[int], dt: float, channel_scale: np.ndarray | None = None,
+              svd: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[PoleSet, np.ndarray]:
+    """Poles, channel shapes and modal contributions of every model order from a block Hankel matrix (shift algorithm).
+
+    Returns the :class:`PoleSet` (contributions: ``|C psi_j| |(Psi^-1 G)_j|`` of each pole to the
+    lag-1 correlation matrix, relative to the order's largest) and the singular values of H.
+    ``channel_scale`` (l,) multiplies the shapes' rows (back to SI channel units).
     """
     if svd is None:
         U, sv, Vt = np.linalg.svd(H)
     else:
         U, sv, Vt = svd
-    n_top = int(min(max(orders), len(sv), H.shape[0] - l))
+    n_top = int(min(np.max(orders), len(sv), H.shape[0] - l))
     # Shift equation O_up A = O_down with O = U_n S_n^(1/2): A is similar to W_n = Gu_n^-1 Hu_n, the
     # leading blocks of Gu = U_up^T U_up and Hu = U_up^T U_down (U_up nearly orthonormal: well
-    # conditioned), so one pair of products serves every order; the eigenvectors of A are
-    # S^-1/2 psi' and the channel shapes C S^-1/2 psi' = U[:l] psi'.
+    # conditioned). With the Cholesky factor Gu = L L^T (L_n = L[:n, :n] is that of Gu_n), W_n is
+    # similar to B_n = L_n^-1 Hu_n L_n^-T, the leading block of the one matrix B = L^-1 Hu L^-T
+    # (triangular factors keep leading blocks): one factorization serves every order and each order
+    # costs one real eigendecomposition. The eigenvectors psi' of B_n give W_n's, L_n^-T psi', the
+    # channel shapes U[:l, :n] L_n^-T psi' = (U[:l] L^-T)[:, :n] psi' and Psi^-1 G = Psi'^-1 L_n^T G.
     Uu, Ud = U[:-l, :n_top], U[l:, :n_top]
-    Gu, Hu = Uu.T @ Uu, Uu.T @ Ud
+    L = np.linalg.cholesky(Uu.T @ Uu)
+    Li, info = dtrtri(L, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("singular Cholesky factor of U_up^T U_up")
+    B = Li @ (Uu.T @ Ud) @ Li.T
+    Cu = U[:l, :n_top] @ Li.T
     SV = sv[:n_top, None] * Vt[:n_top, :l]  # S^(1/2) G with G = S^(1/2) V^T[:, :l] (controllability block)
-    lam_list, shp_list, con_list = [], [], []
-    for n in orders:
-        n = int(min(n, n_top))
-        mu, Psi = np.linalg.eig(np.linalg.solve(Gu[:n, :n], Hu[:n, :n]))
-        ok = np.abs(mu) > 1e-300
-        mu, Psi = mu[ok], Psi[:, ok]
-        lam_list.append(np.log(mu.astype(complex)) / dt)
-        phi = U[:l, :n] @ Psi
-        shp_list.append(phi)
-        # modal contribution to the lag-1 correlations R_1 = C G: |C psi_j| |(psi^-1 G)_j|
-        con_list.append(np.linalg.norm(phi, axis=0) * np.linalg.norm(np.linalg.solve(Psi, SV[:n]), axis=1))
-    return lam_list, shp_list, sv, con_list
+    ns = np.minimum(np.asarray(orders, dtype=int), n_top)
+    K, N = len(ns), int(ns.max())
+    WR, WI, VR, X = np.zeros((K, N)), np.zeros((K, N)), np.zeros((K, N, N)), np.zeros((K, N, l))
+    for j, n in enumerate(ns.tolist()):
+        wr, wi, _, vr, info = dgeev(B[:n, :n], compute_vl=0)
+        if info == 0:
+            *_, X[j, :n], info = dgesv(vr, L[:n, :n].T @ SV[:n])
+        if info != 0:
+            raise np.linalg.LinAlgError(f"eigendecomposition failed at model order {n} (LAPACK info {info})")
+        WR[j, :n], WI[j, :n], VR[j, :n, :n] = wr, wi, vr
+    valid = np.arange(N)[None, :] < ns[:, None]  # (K, N) columns of each order
+    # LAPACK returns a complex pair as consecutive real columns (re, im) with Im mu > 0 first:
+    # psi = v_re + i v_im, its conjugate v_re - i v_im. Norms then follow in real arithmetic:
+    # |C psi|^2 = |C v_re|^2 + |C v_im|^2, and the rows of Psi^-1 G for the pair are
+    # (x_re -/+ i x_im) / 2 with X = V^-1 L^T G.
+    first = WI > 0
+    second = np.zeros_like(first)
+    second[:, 1:] = first[:, :-1]
+    P = Cu[:, :N] @ VR  # (K, l, N)
+    pn2, xn2 = np.einsum("kij,kij->kj", P, P), np.einsum("kij,kij->ki", X, X)
+
+    def pair_sum(a: np.ndarray) -> np.ndarray:
+        out = a.copy()
+        out[:, :-1] += np.where(first[:, :-1], a[:, 1:], 0.0)
+        out[:, 1:] += np.where(second[:, 1:], a[:, :-1], 0.0)
+        return out
+
+    contrib = np.sqrt(pair_sum(pn2) * pair_sum(xn2)) * np.where(first | second, 0.5, 1.0) * valid
+    cmax = contrib.max(axis=1)
+    jj, kk = np.nonzero(first)
+    shapes = (P[jj, :, kk] + 1j * P[jj, :, kk + 1]).T
+    if channel_scale is not None:
+        shapes = channel_scale[:, None] * shapes
+    rel = np.divide(contrib[jj, kk], cmax[jj], out=np.ones(len(jj)), where=cmax[jj] > 0)
+    s = np.log(WR[jj, kk] + 1j * WI[jj, kk]) / dt
+    return PoleSet(s, jj, shapes, rel), sv
 
 
 @dataclass
@@ -183,76 +253,67 @@ class StabilizationSettings:
     min_contribution: float = 0.005  # relative to the order's strongest pole
 
 
-def select_modes(orders: Sequence[int], poles: list[np.ndarray], shapes: list[np.ndarray], dt: float,
-                 st: StabilizationSettings,
-                 contributions: list[np.ndarray] | None = None) -> tuple[list[IdentifiedMode], list[np.ndarray]]:
-    """Stable modes from per-order poles/shapes (stabilization diagram). Returns (modes, physical poles per order).
+def select_modes(orders: Sequence[int], poles: PoleSet, dt: float,
+                 st: StabilizationSettings) -> tuple[list[IdentifiedMode], list[np.ndarray]]:
+    """Stable modes from every order's poles (stabilization diagram). Returns (modes, physical poles per order).
 
-    ``contributions`` per order (n,): poles contributing less than ``min_contribution`` of the
-    order's largest are dropped as noise modes.
+    Poles contributing less than ``min_contribution`` of their order's largest are dropped as noise modes.
     """
     nyq = 0.5 / dt
     f_hi = min(st.freq_range_hz[1], 0.98 * nyq)
-    phys_s, phys_v = [], []
-    for j, (s, V) in enumerate(zip(poles, shapes, strict=True)):
-        mag = np.abs(s)
-        zeta = np.divide(-s.real, mag, out=np.ones_like(mag), where=mag > 0)
-        f = mag / (2 * np.pi)
-        keep = ((s.imag > 1e-9 * mag) & (zeta > st.min_damping) & (zeta < st.max_damping)
-                & (f >= st.freq_range_hz[0]) & (f <= f_hi))
-        if contributions is not None and len(s):
-            c = contributions[j]
-            keep &= c >= st.min_contribution * c.max()
-        phys_s.append(s[keep])
-        phys_v.append(V[:, keep])
-    # stable poles: a match in the next lower order
-    members: list[tuple[float, float, int, complex, np.ndarray]] = []  # (f, zeta, order index, s, shape)
-    for j in range(1, len(orders)):
-        s_lo, v_lo, s_hi, v_hi = phys_s[j - 1], phys_v[j - 1], phys_s[j], phys_v[j]
-        if not len(s_lo) or not len(s_hi):
-            continue
-        f_lo, f_hi = np.abs(s_lo) / (2 * np.pi), np.abs(s_hi) / (2 * np.pi)
-        z_lo, z_hi = -s_lo.real / np.abs(s_lo), -s_hi.real / np.abs(s_hi)
-        cross = np.abs(v_hi.conj().T @ v_lo) ** 2  # MAC matrix (hi, lo)
-        macs = cross / np.outer(np.einsum("ij,ij->j", v_hi.conj(), v_hi).real,
-                                np.einsum("ij,ij->j", v_lo.conj(), v_lo).real)
-        ok = ((np.abs(f_lo[None] - f_hi[:, None]) <= st.freq_tol * f_hi[:, None])
-              & (np.abs(z_lo[None] - z_hi[:, None]) <= st.damping_tol) & (macs >= st.mac_tol)).any(axis=1)
-        members.extend((f_hi[i], z_hi[i], j, s_hi[i], v_hi[:, i]) for i in np.flatnonzero(ok))
-    if not members:
+    s = poles.s
+    mag = np.abs(s)
+    zeta = np.divide(-s.real, mag, out=np.ones_like(mag), where=mag > 0)
+    f = mag / (2 * np.pi)
+    keep = ((s.imag > 1e-9 * mag) & (zeta > st.min_damping) & (zeta < st.max_damping)
+            & (f >= st.freq_range_hz[0]) & (f <= f_hi) & (poles.contribution >= st.min_contribution))
+    s, f, zeta, oi, V = s[keep], f[keep], zeta[keep], poles.order_index[keep], poles.shapes[:, keep]
+    bounds = [0, *np.searchsorted(oi, np.arange(1, len(orders))).tolist(), len(oi)]
+    phys_s = [s[i:j] for i, j in pairwise(bounds)]
+    # stable poles: a match in the next lower order in frequency and damping, then MAC. The pairs
+    # (hi in order j, lo in order j - 1) are the blocks next to the diagonal of the flat list.
+    counts = np.diff(bounds)
+    n_lo = np.where(oi > 0, counts[oi - 1], 0)
+    hi = np.repeat(np.arange(len(oi)), n_lo)
+    start = np.cumsum(n_lo) - n_lo
+    lo = np.repeat(np.asarray(bounds)[oi - 1] - start, n_lo) + np.arange(len(hi))
+    near = (np.abs(f[lo] - f[hi]) <= st.freq_tol * f[hi]) & (np.abs(zeta[lo] - zeta[hi]) <= st.damping_tol)
+    hi, lo = hi[near], lo[near]
+    Vn = V / np.sqrt(np.einsum("ij,ij->j", V.conj(), V).real)
+    macs = np.abs(np.einsum("ij,ij->j", Vn[:, hi].conj(), Vn[:, lo])) ** 2
+    members = np.unique(hi[macs >= st.mac_tol])  # flat order: by model order, then LAPACK's
+    if not len(members):
         return [], phys_s
-    members.sort(key=lambda m: m[0])
-    groups: list[list] = [[members[0]]]
-    for m in members[1:]:
-        if m[0] - groups[-1][-1][0] > st.freq_tol * m[0]:
-            groups.append([m])
+    members = members[np.argsort(f[members], kind="stable")]
+    # the rest on Python lists: a few dozen members, where per-call numpy overhead would dominate
+    ml, fl, zl, ol = members.tolist(), f[members].tolist(), zeta[members].tolist(), oi[members].tolist()
+    groups: list[list[int]] = [[0]]  # positions in the member lists, grouped at frequency gaps
+    for i in range(1, len(ml)):
+        if fl[i] - fl[i - 1] > st.freq_tol * fl[i]:
+            groups.append([i])
         else:
-            groups[-1].append(m)
-    split: list[list] = []
+            groups[-1].append(i)
+    split: list[list[int]] = []
     for g in groups:
-        per_order: dict[int, list] = {}
-        for m in g:
-            per_order.setdefault(m[2], []).append(m)
-        k = max(len(v) for v in per_order.values())
-        if k == 1:
-            split.append(g)
-            continue
-        parts: list[list] = [[] for _ in range(k)]
-        for ms in per_order.values():  # close modes: rank within each order (sorted by frequency)
-            for r, m in enumerate(sorted(ms, key=lambda m: m[0])):
-                parts[r if len(ms) == k else min(r, k - 1)].append(m)
-        split.extend(p for p in parts if p)
+        rank, seen = [], {}
+        for i in g:  # close modes: rank within each order (g is sorted by frequency)
+            rank.append(seen.get(ol[i], 0))
+            seen[ol[i]] = rank[-1] + 1
+        k = max(seen.values())
+        split.extend([g] if k == 1 else ([i for i, r in zip(g, rank, strict=True) if r == q] for q in range(k)))
     n_orders = len(orders) - 1
     modes = []
     for g in split:
         if len(g) < st.min_stable_fraction * n_orders:
             continue
-        f = np.array([m[0] for m in g])
-        z = np.array([m[1] for m in g])
-        fm, zm = float(np.median(f)), float(np.median(z))
-        rep = g[int(np.argmin(np.abs(f - fm) / fm + np.abs(z - zm)))]
-        modes.append(IdentifiedMode(fm, zm, float(np.std(f)), float(np.std(z)), _normalize(rep[4]), complex(rep[3]),
-                                    len(g)))
+        fg, zg = [fl[i] for i in g], [zl[i] for i in g]
+        fm, zm = _median(fg), _median(zg)
+        fs, zs = _std(fg), _std(zg)
+        dist = [abs(x - fm) / fm + abs(y - zm) for x, y in zip(fg, zg, strict=True)]
+        # exact ties are common (even count: the two middle members in f and zeta): the lower frequency
+        tie = min(dist) * (1 + 1e-9) + 1e-15
+        rep = ml[g[next(i for i, x in enumerate(dist) if x <= tie)]]
+        modes.append(IdentifiedMode(fm, zm, fs, zs, _normalize(V[:, rep]), complex(s[rep]), len(g)))
     modes.sort(key=lambda m: m.frequency_hz)
     return modes, phys_s
 
@@ -273,7 +334,7 @@ class StreamingSSI:
     recompute_every : rebuild the sums from the buffer every this many samples (default 10 windows).
 
     Cost: :meth:`push` ``O(p l^2)``; :meth:`identify` one SVD of ``p l`` plus a small eigenproblem
-    per order.
+    per order (the largest part: ~1.2 ms of ~3.3 ms for orders 4..32 and 9 channels, docs/sensors.md).
     """
 
     def __init__(self, dt: float, n_channels: int, *, window: int = 2000, block_rows: int = 8,
@@ -318,20 +379,21 @@ class StreamingSSI:
     def reset(self) -> None:
         """Forget all samples (after a gap, a change of rate or of the layout)."""
         # Each sample is stored twice (slots j and j + window) so that any run of up to ``window``
-        # consecutive samples is a contiguous slice (no modulo gathers per push).
+        # consecutive samples is a contiguous slice (no modulo gathers).
         self._buf = np.zeros((2 * self.window, self.l))
         self._head = 0
         self._count = 0
         self._R = np.zeros((self.max_lag + 1, self.l, self.l))
         self._since = 0
+        self._pending: list[np.ndarray] = []  # pushed samples not yet in the sums (see push)
 
     @property
     def n_samples(self) -> int:
-        return self._count
+        return min(self._count + len(self._pending), self.window)
 
     @property
     def ready(self) -> bool:
-        return self._count >= self.min_samples
+        return self.n_samples >= self.min_samples
 
     @property
     def window_seconds(self) -> float:
@@ -342,13 +404,9 @@ class StreamingSSI:
         base = (self._head - self._count) % self.window
         return self._buf[base + start : base + stop]
 
-    def _store(self, y: np.ndarray) -> None:
-        self._buf[self._head] = y
-        self._buf[self._head + self.window] = y
-        self._head = (self._head + 1) % self.window
-
     def correlations(self) -> np.ndarray:
         """Unbiased correlation estimates ``R_i / (N - i)`` (2p + 1, l, l), lag 0 first."""
+        self._flush()
         N = self._count
         counts = np.maximum(N - np.arange(self.max_lag + 1), 1)
         return self._R / counts[:, None, None]
@@ -356,25 +414,26 @@ class StreamingSSI:
     # --- input ---------------------------------------------------------------------------
 
     def push(self, y: np.ndarray) -> None:
-        """Add one sample (l,) [SI per channel]; ValueError on wrong shape or non-finite values (no change)."""
-        y = np.asarray(y, dtype=float)
+        """Add one sample (l,) [SI per channel]; ValueError on wrong shape or non-finite values (no change).
+
+        The sample's products enter the sums with the next :data:`PENDING_BLOCK` - 1 pushes, or
+        when the sums are read (:meth:`correlations`, :meth:`identify`), as one :meth:`extend`
+        block: the same sums, with numpy's per-call overhead paid once per block, not per sample.
+        """
+        y = np.array(y, dtype=float)  # a copy: the caller may reuse its array
         if y.shape != (self.l,):
             raise ValueError(f"sample must have shape ({self.l},), got {y.shape}")
         if not np.isfinite(y).all():
             raise ValueError("sample contains NaN or inf")
-        L, R = self.max_lag, self._R
-        if self._count == self.window:  # the oldest sample leaves: its products with the L newer ones
-            old = self._rows(0, L + 1)
-            R -= old[:, :, None] * old[0][None, None, :]
-            self._count -= 1  # its slot is the next write position (head)
-        c = self._count
-        k = min(L, c)
-        R[0] += np.outer(y, y)
-        if k:  # products with the k newest stored samples, newest first
-            R[1 : k + 1] += y[None, :, None] * self._rows(c - k, c)[::-1, None, :]
-        self._store(y)
-        self._count = c + 1
-        self._tick(1)
+        self._pending.append(y)
+        if len(self._pending) >= PENDING_BLOCK:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._pending:
+            Y = np.array(self._pending)
+            self._pending = []
+            self._extend(Y)
 
     def extend(self, Y: np.ndarray) -> None:
         """Add a block of samples (k, l) in time order (vectorized; the same sums as repeated :meth:`push`)."""
@@ -383,6 +442,10 @@ class StreamingSSI:
             raise ValueError(f"sample block must have shape (k, {self.l}), got {Y.shape}")
         if not np.isfinite(Y).all():
             raise ValueError("sample block contains NaN or inf")
+        self._flush()
+        self._extend(Y)
+
+    def _extend(self, Y: np.ndarray) -> None:
         b = len(Y)
         if b == 0:
             return
@@ -393,19 +456,24 @@ class StreamingSSI:
             return
         L, c = self.max_lag, self._count
         r = max(0, c + b - self.window)  # samples leaving
-        E = np.vstack([self._rows(0, c), Y])
         R = self._R
+        if r:  # pairs (j + i, j) with j leaving, j + i in the old buffer
+            Eo = self._rows(0, min(r + L, c))
+            for i in range(L + 1):
+                ri = min(r, c - i)
+                if ri > 0:
+                    R[i] -= Eo[i : i + ri].T @ Eo[:ri]
+        # pairs (m, m - i) with m new, m - i staying: the new block and the L newest staying samples
+        t0 = max(r, c - L)
+        En = np.vstack([self._rows(t0, c), Y])
         for i in range(L + 1):
-            ri = min(r, c - i)
-            if ri > 0:  # pairs (j + i, j) with j leaving, j + i in the old buffer
-                R[i] -= E[i : i + ri].T @ E[:ri]
-            lo = max(c, r + i)
-            if lo < c + b:  # pairs (m, m - i) with m new, m - i staying
-                R[i] += E[lo : c + b].T @ E[lo - i : c + b - i]
-        keep = E[-min(self.window, c + b - r) :]
-        self._buf[: len(keep)] = keep
-        self._buf[self.window : self.window + len(keep)] = keep
-        self._head, self._count = len(keep) % self.window, len(keep)
+            lo = max(c, r + i) - t0
+            if lo < len(En):
+                R[i] += En[lo:].T @ En[lo - i : len(En) - i]
+        slots = (self._head + np.arange(b)) % self.window  # ring positions, each sample stored twice
+        self._buf[slots] = Y
+        self._buf[slots + self.window] = Y
+        self._head, self._count = (self._head + b) % self.window, c + b - r
         self._tick(b)
 
     def _tick(self, b: int) -> None:
@@ -415,6 +483,7 @@ class StreamingSSI:
 
     def recompute(self) -> None:
         """Rebuild the correlation sums exactly from the buffer (``O(N p l^2)``)."""
+        self._flush()
         Z = self._rows(0, self._count)
         N = len(Z)
         for i in range(self.max_lag + 1):
@@ -427,7 +496,7 @@ class StreamingSSI:
     def identify(self) -> SSIResult:
         """Modes of the current window; :class:`NotReady` until ``min_samples`` samples are in."""
         if not self.ready:
-            raise NotReady(f"{self._count} of {self.min_samples} samples in the window")
+            raise NotReady(f"{self.n_samples} of {self.min_samples} samples in the window")
         return identify_from_correlations(self.correlations(), self.p, self.orders, self.dt, self.settings,
                                           self.angle_weights(), self._count)
 
@@ -450,9 +519,8 @@ def identify_from_correlations(R: np.ndarray, p: int, orders: Sequence[int], dt:
     d = np.sqrt(np.maximum(np.diagonal(R[0]).copy(), 1e-300))
     Rs = R / d[None, :, None] / d[None, None, :]
     H = hankel_from_correlations(Rs, p)
-    poles, shapes, sv, contrib = ssi_poles(H, l, orders, dt)
-    shapes = [d[:, None] * V for V in shapes]  # back to SI channel units
-    modes, phys = select_modes(orders, poles, shapes, dt, st, contrib)
+    poles, sv = ssi_poles(H, l, orders, dt, channel_scale=d)  # shapes back in SI channel units
+    modes, phys = select_modes(orders, poles, dt, st)
     angle = sensor_angle(modes[0].shape, modes[1].shape, angle_weights) if len(modes) >= 2 else None
     return SSIResult(modes, np.asarray(orders), phys, sv, n_samples, dt, angle)
 
