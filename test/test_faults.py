@@ -214,7 +214,8 @@ def test_parameter_tampering_by_a_peer_is_rejected_and_callers_are_logged() -> N
     ns = "/t_f_tamper"
     with ros() as ctx:
         peer = Peer(ctx, ns, "peer")
-        plant = PlantNode(namespace=ns, context=ctx, parameter_overrides=QUIET)
+        # a tenth of real time: four nodes share one executor here, and only their parameter services matter
+        plant = PlantNode(namespace=ns, context=ctx, parameter_overrides={**QUIET, "real_time_factor": 0.1})
         ctl = ControllerNode(namespace=ns, context=ctx, parameter_overrides={"predict_boundary": False})
         mon = MonitorNode(namespace=ns, context=ctx)
         sp = Spinner(ctx, peer, plant, ctl, mon)

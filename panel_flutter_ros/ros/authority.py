@@ -326,6 +326,15 @@ class CallerLog:
         self._pending: deque[tuple[float, bytes]] = deque(maxlen=100)
         self._clients: dict[bytes, str] = {}  # client GIDs seen in the graph (a client may be gone by the event)
         service.configure_introspection(node.get_clock(), _EVENT_QOS, ServiceIntrospectionState.METADATA)
+        # the client exists while its request is served (it waits for the response), not necessarily when
+        # the event is read (ros2 param set / Probe.call exit at once): read the graph in the handler
+        inner = service.callback
+
+        def handler(request: Any, response: Any) -> Any:
+            self._refresh()
+            return inner(request, response)
+
+        service.callback = handler
         node.create_subscription(service.srv_type.Event, f"{self.name}/_service_event", self._on_event, _EVENT_QOS)
         node.create_timer(0.1, self._retry, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
