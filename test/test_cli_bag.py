@@ -135,7 +135,7 @@ def test_record_duration_prints_path_and_counts(node, ns, tmp_path: Path):
     assert by_topic[f"{ns}/state"] == n
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])
 def test_record_stops_cleanly_on_signal(node, ns, tmp_path: Path, sig: int):
     states = node.create_publisher(JointState, "state", 1000)
     proc = start_cli("record", "--namespace", ns, "--topics", "state", "--out", str(tmp_path), "--name", "sig")
@@ -359,7 +359,7 @@ def test_dashboard_snapshot(node, ns):
     assert snap["rates_hz"]["state"] > 20 and snap["rates_hz"]["lambda"] > 5
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])
 def test_dashboard_plain_frames_until_signal(node, ns, sig: int):
     pub = node.create_publisher(Float64, "monitor/angle", 10)
     stop = threading.Event()

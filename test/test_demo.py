@@ -15,17 +15,29 @@ pytest.importorskip("rclpy")
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _run_demo(out: Path, *extra: str):
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "63", "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, "-m", "panel_flutter_ros.cli.main", "demo", "--quick", "--out", str(out),
+                           *extra], cwd=ROOT, env=env, capture_output=True, text=True, timeout=240)
+
+
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
+    """Both runs (controller off, LQR): ``-m slow`` (the controller's effect in lock-step is also covered by
+    test_suite_offline and the controller node tests)."""
     out = tmp_path_factory.mktemp("demo")
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "63", "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, "-m", "panel_flutter_ros.cli.main", "demo", "--quick", "--out", str(out)],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=240)
-    return proc, out
+    return _run_demo(out), out
 
 
-def test_demo_runs_and_reports(demo):
-    proc, out = demo
+@pytest.fixture(scope="module")
+def demo_run1(tmp_path_factory):
+    """Run 1 only (controller off): what ``make test`` runs."""
+    out = tmp_path_factory.mktemp("demo1")
+    return _run_demo(out, "--runs", "1"), out
+
+
+def test_demo_runs_and_reports(demo_run1):
+    proc, out = demo_run1
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "ROS domain 63 on loopback" in proc.stdout
     for label in ("predicted boundary lambda_cr", "WARN  model estimator", "ERROR data estimator",
@@ -35,6 +47,7 @@ def test_demo_runs_and_reports(demo):
         assert (out / name).stat().st_size > 1000, name
 
 
+@pytest.mark.slow
 def test_demo_warnings_come_before_flutter_and_the_controller_moves_the_boundary(demo):
     _, out = demo
     s = json.loads((out / "summary.json").read_text())
@@ -60,8 +73,22 @@ def test_demo_warnings_come_before_flutter_and_the_controller_moves_the_boundary
     assert r1["peak_voltage"] == 0.0 and r2["peak_voltage"] > 0.0
 
 
-def test_demo_bags_recorded(demo):
-    _, out = demo
+def test_demo_run1_warns_before_flutter_near_the_predicted_boundary(demo_run1):
+    _, out = demo_run1
+    s = json.loads((out / "summary.json").read_text())
+    (r1,) = s["runs"]
+    lam_open = s["lambda_cr_open"]
+    t_boundary = (lam_open - r1["spec"]["lam_start"]) / r1["spec"]["rate"]
+    for key in ("first_warn_model", "first_error_model", "first_warn_data", "first_error_data"):
+        assert r1[key] is not None and r1[key]["t"] < t_boundary, (key, r1[key], t_boundary)
+    assert r1["first_warn_model"]["t"] < r1["first_error_model"]["t"]
+    assert next(c["level"] for c in r1["combined"] if c["level"] != "OK") == "WARN"
+    assert r1["onset_lambda"] is not None and 0.97 * lam_open < r1["onset_lambda"] < 1.03 * lam_open
+    assert r1["peak_voltage"] == 0.0 and not r1["aborted"]
+
+
+def test_demo_bags_recorded(demo_run1):
+    _, out = demo_run1
     s = json.loads((out / "summary.json").read_text())
     for run in s["runs"]:
         bag = Path(run["bag"])

@@ -423,10 +423,11 @@ def _check_rate(published: int, counts: dict[str, int], stamps: np.ndarray, seco
     assert counts["/dynamic_pressure"] == pytest.approx(100 * seconds, abs=2)
 
 
-def test_every_state_recorded_at_2khz_10s(tmp_path: Path):
-    published, counts, stamps, wall = record_plant(tmp_path, 10.0)
-    print(f"10 s at 2 kHz: {published} published, {counts['/state']} recorded, wall {wall:.1f} s")
-    _check_rate(published, counts, stamps, 10.0)
+def test_every_state_recorded_at_2khz_3s(tmp_path: Path):
+    """(The 60 s version runs with ``-m slow``.)"""
+    published, counts, stamps, wall = record_plant(tmp_path, 3.0)
+    print(f"3 s at 2 kHz: {published} published, {counts['/state']} recorded, wall {wall:.1f} s")
+    _check_rate(published, counts, stamps, 3.0)
 
 
 @pytest.mark.slow
