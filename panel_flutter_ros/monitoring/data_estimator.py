@@ -108,31 +108,16 @@ class DataEstimator(ClockedStream):
         window = max(2, round(self.window_s / (dt * self.kw["decimation"])))
         self.dmd = StreamingDMD(dt, transform=self.transform, window=window, metric=self.metric, **self.kw)
 
-    def add(self, stamps: np.ndarray, X: np.ndarray) -> None:
-        """Append samples: ``stamps`` (k,) [s] strictly increasing, ``X`` (k, n) physical states.
+    sample_name = "states"
 
-        Non-increasing stamps must be filtered by the caller (the node rejects them). Gaps and
-        rate changes restart the window and are noted in :attr:`notes` (:class:`~.estimates.SampleClock`).
-        """
-        stamps = np.asarray(stamps, float)
-        X = np.asarray(X, float)
-        if len(stamps) == 0:
-            return
-        if X.shape != (len(stamps), self.n):
-            raise ValueError(f"expected states of shape ({len(stamps)}, {self.n}), got {X.shape}")
-        self.samples += len(stamps)
-        for kind, payload in self.clock.feed(stamps, X):
-            if kind == "start":
-                dt, probe = payload
-                self._start(dt)
-                self.dmd.extend(probe)
-            elif kind in ("extend", "bridge"):
-                self.dmd.extend(payload)
-            elif kind == "gap":
-                self.dmd.reset()
-                self.dmd.extend(payload)
-            else:  # rate change
-                self.dmd = None
+    def _width(self) -> int:
+        return self.n
+
+    def _window(self) -> StreamingDMD | None:
+        return self.dmd
+
+    def _drop_window(self) -> None:
+        self.dmd = None
 
     def estimate(self, stamp: float, lam: float = math.nan) -> tuple[ModalEstimate | None, str]:
         """Identify over the current window: (estimate, "") or (None, reason it has none)."""

@@ -259,9 +259,55 @@ class SampleClock:
 
 
 class ClockedStream:
-    """The timing counters of an estimator fed through a :class:`SampleClock` (``self.clock``), as its attributes."""
+    """An estimator with a sliding window fed through a :class:`SampleClock` (``self.clock``): :meth:`add`,
+    and the clock's counters as its attributes. Subclasses give the window (:meth:`_window`, created by
+    :meth:`_start` once the period is known, dropped by :meth:`_drop_window`) and the sample width."""
 
     clock: SampleClock
+    samples: int
+    sample_name = "samples"  # what the samples are called in errors
+
+    def _width(self) -> int:
+        raise NotImplementedError
+
+    def _start(self, dt: float) -> None:
+        raise NotImplementedError
+
+    def _window(self) -> Any:
+        raise NotImplementedError
+
+    def _drop_window(self) -> None:
+        raise NotImplementedError
+
+    def _restarted(self) -> None:
+        """The window restarted after a gap or was dropped on a change of rate (hook)."""
+
+    def add(self, stamps: np.ndarray, X: np.ndarray) -> None:
+        """Append samples: ``stamps`` (k,) [s] strictly increasing, ``X`` (k, width) [SI].
+
+        Non-increasing stamps must be filtered by the caller (the nodes reject them). Gaps and rate
+        changes restart the window and are noted in :attr:`notes` (:class:`SampleClock`)."""
+        stamps = np.asarray(stamps, float)
+        X = np.asarray(X, float)
+        if len(stamps) == 0:
+            return
+        if X.shape != (len(stamps), self._width()):
+            raise ValueError(f"expected {self.sample_name} of shape ({len(stamps)}, {self._width()}), got {X.shape}")
+        self.samples += len(stamps)
+        for kind, payload in self.clock.feed(stamps, X):
+            if kind == "start":
+                dt, probe = payload
+                self._start(dt)
+                self._window().extend(probe)
+            elif kind in ("extend", "bridge"):
+                self._window().extend(payload)
+            elif kind == "gap":
+                self._window().reset()
+                self._restarted()
+                self._window().extend(payload)
+            else:  # rate change
+                self._drop_window()
+                self._restarted()
 
     @property
     def dt(self) -> float | None:

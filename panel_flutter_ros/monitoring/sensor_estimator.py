@@ -23,8 +23,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
-
 from ..model.panel import PanelModel
 from ..model.sensors import SensorModel
 from .estimates import ClockedStream, MeasuredTrends, ModalEstimate, SampleClock
@@ -107,29 +105,19 @@ class SensorEstimator(ClockedStream):
         self.ssi = StreamingSSI(dt, self.l, window=window, block_rows=self.block_rows,
                                 stabilization=self.stabilization, kinds=self.kinds)
 
-    def add(self, stamps: np.ndarray, Y: np.ndarray) -> None:
-        """Append samples: ``stamps`` (k,) [s] strictly increasing, ``Y`` (k, l) channels [SI]."""
-        stamps = np.asarray(stamps, float)
-        Y = np.asarray(Y, float)
-        if len(stamps) == 0:
-            return
-        if Y.shape != (len(stamps), self.l):
-            raise ValueError(f"expected sensor samples of shape ({len(stamps)}, {self.l}), got {Y.shape}")
-        self.samples += len(stamps)
-        for kind, payload in self.clock.feed(stamps, Y):
-            if kind == "start":
-                dt, probe = payload
-                self._start(dt)
-                self.ssi.extend(probe)
-            elif kind in ("extend", "bridge"):
-                self.ssi.extend(payload)
-            elif kind == "gap":
-                self.ssi.reset()
-                self.tracker.reset()
-                self.ssi.extend(payload)
-            else:  # rate change
-                self.ssi = None
-                self.tracker.reset()
+    sample_name = "sensor samples"
+
+    def _width(self) -> int:
+        return self.l
+
+    def _window(self) -> StreamingSSI | None:
+        return self.ssi
+
+    def _drop_window(self) -> None:
+        self.ssi = None
+
+    def _restarted(self) -> None:
+        self.tracker.reset()
 
     # ..................................................................... estimate
     def estimate(self, stamp: float, lam: float = math.nan) -> tuple[ModalEstimate | None, str]:
