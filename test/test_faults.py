@@ -112,8 +112,12 @@ def test_forged_commands_from_another_node_are_ignored_and_reported() -> None:
             ctl = Peer(ctx, ns, "controller")
             sp.add(ctl)
             wait_for(lambda: ctl.cmd.get_subscription_count() >= 1, 10, "controller publisher matched")
-            ctl.cmd.publish(make_command(np.full(16, 200.0), latest(probe)))
-            wait_for(lambda: np.any(plant.state), 10, "the controller's command applied")
+            # answers to the newest state, as a controller sends them (one answer can miss its slot under load)
+            deadline = time.monotonic() + 30
+            while not np.any(plant.state):
+                assert time.monotonic() < deadline, "the controller's command was never applied"
+                ctl.cmd.publish(make_command(np.full(16, 200.0), latest(probe)))
+                time.sleep(0.05)
         finally:
             sp.close()
 

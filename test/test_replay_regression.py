@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 
@@ -311,13 +312,11 @@ def transitions(warnings: list) -> list[tuple[str, float]]:
     return out
 
 
-@pytest.fixture
-def live_monitor() -> Iterator[Listener]:
-    """A ``monitor`` process as in the sample runs, and a listener of its outputs."""
+@contextlib.contextmanager
+def monitor_process(*ros_args: str) -> Iterator[Listener]:
+    """A ``monitor`` process in namespace ``NS`` with ``ros_args``, and a listener of its outputs."""
     proc = subprocess.Popen([sys.executable, "-m", "panel_flutter_ros.ros.monitor", "--ros-args",
-                             # a 3x replay on a loaded machine can starve the monitor's executor for a
-                             # second: STALE (a steady-clock check) would then hold back a transition
-                             "-r", f"__ns:={NS}", "-p", "data.window:=0.5", "-p", "stale_timeout:=30.0"],
+                             "-r", f"__ns:={NS}", *ros_args],
                             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     lis = Listener()
@@ -338,6 +337,15 @@ def live_monitor() -> Iterator[Listener]:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+
+
+@pytest.fixture
+def live_monitor() -> Iterator[Listener]:
+    """A ``monitor`` process as in the sample runs, and a listener of its outputs."""
+    # a 3x replay on a loaded machine can starve the monitor's executor for a second: STALE (a
+    # steady-clock check) would then hold back a transition
+    with monitor_process("-p", "data.window:=0.5", "-p", "stale_timeout:=30.0") as lis:
+        yield lis
 
 
 @pytest.mark.parametrize("name", samples())

@@ -568,7 +568,8 @@ def test_interface_show_every_type(env: dict[str, str], ws: Path) -> None:
 def test_two_lockstep_suites_do_not_cross_talk(env: dict[str, str], ws: Path, tmp_path: Path) -> None:
     """Two lock-step suites (/wing2, /wing3 with a list of parameter files and the recorder), each on
     its own simulated clock (<ns>/clock, one publisher each, nothing on /clock), their followers on
-    their own clock: /wing3 stops its simulation at 0.05 s, and its controller's clock (its
+    their own clock: /wing3 stops its simulation at 2 s (its recorder and controller are up by then),
+    and its controller's clock (its
     /diagnostics stamps) stays there while /wing2's runs on — with one shared clock both would jump
     between the two; /wing3's bag holds /wing3/clock."""
     from diagnostic_msgs.msg import DiagnosticArray
@@ -576,7 +577,7 @@ def test_two_lockstep_suites_do_not_cross_talk(env: dict[str, str], ws: Path, tm
     from rosgraph_msgs.msg import Clock
 
     stop = tmp_path / "stop.yaml"
-    stop.write_text("/**/plant:\n  ros__parameters:\n    stop_time: 0.05\n"
+    stop.write_text("/**/plant:\n  ros__parameters:\n    stop_time: 2.0\n"
                     f"/**/recorder:\n  ros__parameters:\n    output_dir: {tmp_path}\n    bag_name: wing3\n")
     suite_yaml = ws / "install" / PKG / "share" / PKG / "config" / "params" / "suite.yaml"
     a = Launch(env, readme("lockstep"), ws, tmp_path / "wing2.log")
@@ -590,10 +591,10 @@ def test_two_lockstep_suites_do_not_cross_talk(env: dict[str, str], ws: Path, tm
             return [_stamp_ns(arr.header.stamp) for arr in lis["diag"] for st in arr.status
                     if topics.split_status_name(st.name) == (node, "")]
 
-        until("/wing2 past 0.3 s of sim time and /wing3 stopped, both controllers reporting",
-              lambda: (lis["clock2"] and _stamp_ns(lis["clock2"][-1].clock) > 300_000_000 and lis["clock3"]
-                       and len(stamps("/wing3/controller")) >= 3 and len(stamps("/wing2/controller")) >= 3
-                       and max(stamps("/wing2/controller")) > 200_000_000), timeout=240, every=1.0)
+        until("/wing2 past 3 s of sim time and /wing3 stopped, both controllers reporting",
+              lambda: (lis["clock2"] and _stamp_ns(lis["clock2"][-1].clock) > 3_000_000_000 and lis["clock3"]
+                       and len(stamps("/wing3/controller")) >= 1 and len(stamps("/wing2/controller")) >= 3
+                       and max(stamps("/wing2/controller")) > 2_500_000_000), timeout=120, every=1.0)
         info = run_all(env, {"2": readme("clock"), "3": "ros2 topic info /wing3/clock",
                              "global": "ros2 topic info /clock"}, ws)
         assert "Publisher count: 1" in info["2"].stdout and "Publisher count: 1" in info["3"].stdout, info
@@ -601,10 +602,10 @@ def test_two_lockstep_suites_do_not_cross_talk(env: dict[str, str], ws: Path, tm
         assert lis["clock"] == [], "a suite published on the global /clock"
         c2 = [_stamp_ns(m.clock) for m in lis["clock2"]]
         c3 = [_stamp_ns(m.clock) for m in lis["clock3"]]
-        assert c2 == sorted(c2) and c3 == sorted(c3) and max(c3) <= 50_000_000 < max(c2)
+        assert c2 == sorted(c2) and c3 == sorted(c3) and max(c3) <= 2_000_000_000 < max(c2)
         s3 = stamps("/wing3/controller")
-        assert max(s3) <= 50_000_000, f"/wing3's controller follows a clock that is not its suite's: {s3[-5:]}"
-        assert max(stamps("/wing2/controller")) > 200_000_000
+        assert max(s3) <= 2_000_000_000, f"/wing3's controller follows a clock that is not its suite's: {s3[-5:]}"
+        assert max(stamps("/wing2/controller")) > 2_500_000_000
         assert all(t < 1e12 for t in s3 + stamps("/wing2/controller")), "a follower stamps with wall time"
     finally:
         lis.close()

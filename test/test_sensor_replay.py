@@ -32,7 +32,7 @@ import pytest
 import yaml
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from test_replay_regression import Listener, transitions
+from test_replay_regression import Listener, monitor_process, transitions
 
 from panel_flutter_ros.cli.evaluate import evaluate_bag
 from panel_flutter_ros.interfaces.sensors import SensorDescription
@@ -128,28 +128,9 @@ def test_evaluate_runs_the_sensors_estimator_and_reproduces_the_recording(evalua
 @pytest.fixture
 def live_monitor() -> Iterator[Listener]:
     """A ``monitor`` process as in the sample run (sensors only), and a listener of its outputs."""
-    proc = subprocess.Popen([sys.executable, "-m", "panel_flutter_ros.ros.monitor", "--ros-args",
-                             "-r", f"__ns:={NS}", "-r", "state:=_no_state", "-p", "sensors.window:=0.5",
-                             "-p", "warning_source:=sensors", "-p", "angle_source:=sensors"],
-                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
-    lis = Listener()
-    try:
-        deadline = time.monotonic() + 60
-        while lis.node.count_publishers(f"{NS}/monitor/warning") < 1:
-            if time.monotonic() > deadline or proc.poll() is not None:
-                raise AssertionError(f"monitor did not start: {proc.stderr.read() if proc.poll() else ''}")
-            time.sleep(0.05)
+    with monitor_process("-r", "state:=_no_state", "-p", "sensors.window:=0.5", "-p", "warning_source:=sensors",
+                         "-p", "angle_source:=sensors") as lis:
         yield lis
-    finally:
-        lis.close()
-        if proc.poll() is None:
-            proc.send_signal(2)
-            try:
-                proc.wait(20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
 
 
 def test_live_monitor_fed_by_replay_gives_the_same_warnings(live_monitor: Listener, evaluated):
