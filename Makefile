@@ -13,7 +13,7 @@ export ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 200 + 20 )))
 export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export MPLBACKEND := Agg
 
-.PHONY: venv tools demo test test-fast lint bench clean
+.PHONY: venv tools demo test test-ros2 lint bench clean
 
 venv: $(STAMP) tools
 
@@ -35,8 +35,13 @@ endif
 demo: $(STAMP)
 	$(VENV)/bin/panel-flutter demo --out out/demo
 
+# the numerical core and the nodes over real DDS (< 5 min idle); the stock-tool tests: make test-ros2
 test: venv
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q -m "not slow and not ros2cli" test
+
+# stock ros2 launch/topic/param/service/interface/run against a colcon-built workspace (~3 min)
+test-ros2: venv
+	$(PY) -m pytest -q -m "ros2cli and not slow" test
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check panel_flutter_ros test bench

@@ -33,6 +33,8 @@ cd ~/ws && colcon build
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "slow: long-running; excluded from `make test` (run with -m slow)")
+    config.addinivalue_line("markers", "ros2cli: drives the suite with the stock ros2 commands from a colcon "
+                                       "workspace; `make test-ros2` (and .ci/run) runs them")
 
 
 @pytest.fixture(scope="session")

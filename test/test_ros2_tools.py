@@ -56,7 +56,7 @@ def _tools_missing() -> str | None:
 
 
 MISSING = _tools_missing()
-pytestmark = pytest.mark.skipif(MISSING is not None, reason=MISSING or "")
+pytestmark = [pytest.mark.skipif(MISSING is not None, reason=MISSING or ""), pytest.mark.ros2cli]
 
 # ----------------------------------------------------------------------------------- the README's commands
 #: the README section's commands, each run below exactly as written (``readme(key)``);
