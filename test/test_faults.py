@@ -112,11 +112,12 @@ def test_forged_commands_from_another_node_are_ignored_and_reported() -> None:
             ctl = Peer(ctx, ns, "controller")
             sp.add(ctl)
             wait_for(lambda: ctl.cmd.get_subscription_count() >= 1, 10, "controller publisher matched")
-            # answers to the newest state, as a controller sends them (one answer can miss its slot under load)
+            # answers to the newest published state, as a controller sends them (under load the probe's newest
+            # state can be older than the plant remembers, and one answer can miss its slot)
             deadline = time.monotonic() + 30
             while not np.any(plant.state):
                 assert time.monotonic() < deadline, "the controller's command was never applied"
-                ctl.cmd.publish(make_command(np.full(16, 200.0), latest(probe)))
+                ctl.cmd.publish(make_command(np.full(16, 200.0), plant.sim.t_ns + plant.stamp_offset_ns))
                 time.sleep(0.05)
         finally:
             sp.close()
