@@ -203,24 +203,30 @@ def _cell(vals: list[float]) -> str:
     return f"{np.median(a):.2g} ({a.max():.2g})"
 
 
-def table(rows: list[dict], loop: str) -> str:
-    out = [f"\n{loop} loop (boundary {BOUNDARY[loop]:.1f}); median |error| over windows (worst), per band of "
-           f"lambda / boundary", "",
-           "| layout | noise | band | failed | angle SEREP [deg] | angle sensor [deg] | f1, f2 [%] | zeta1, zeta2 |",
-           "|---|---|---|---|---|---|---|---|"]
+def _groups(rows: list[dict], loop: str):
+    """(layout, noise column text, band, rows of that layout, noise and band of lambda / boundary)."""
     keys = sorted({(r["layout"], r["noise"]) for r in rows if r["loop"] == loop},
                   key=lambda k: (k[0] != "full state (DMD)", LAYOUTS.index(k[0]) if k[0] in LAYOUTS else -1, k[1]))
     for layout, noise in keys:
         for band, lo, hi in BANDS:
             sel = [r for r in rows if r["loop"] == loop and r["layout"] == layout and r["noise"] == noise
                    and lo <= r["fraction"] <= hi]
-            good = [r for r in sel if r["ok"]]
-            df = [v for r in good for v in r["df_pct"]]
-            dz = [v for r in good for v in r["dzeta"]]
-            out.append(f"| {layout} | {'—' if layout.startswith('full') else f'{100 * noise:.0f} %'} | {band} | "
-                       f"{len(sel) - len(good)}/{len(sel)} | {_cell([r['d_angle'] for r in good])} | "
-                       f"{_cell([r['d_angle_sensor'] for r in good if 'd_angle_sensor' in r])} | {_cell(df)} | "
-                       f"{_cell(dz)} |")
+            yield layout, "—" if layout.startswith("full") else f"{100 * noise:.0f} %", band, sel
+
+
+def table(rows: list[dict], loop: str) -> str:
+    out = [f"\n{loop} loop (boundary {BOUNDARY[loop]:.1f}); median |error| over windows (worst), per band of "
+           f"lambda / boundary", "",
+           "| layout | noise | band | failed | angle SEREP [deg] | angle sensor [deg] | f1, f2 [%] | zeta1, zeta2 |",
+           "|---|---|---|---|---|---|---|---|"]
+    for layout, noise, band, sel in _groups(rows, loop):
+        good = [r for r in sel if r["ok"]]
+        df = [v for r in good for v in r["df_pct"]]
+        dz = [v for r in good for v in r["dzeta"]]
+        out.append(f"| {layout} | {noise} | {band} | {len(sel) - len(good)}/{len(sel)} | "
+                   f"{_cell([r['d_angle'] for r in good])} | "
+                   f"{_cell([r['d_angle_sensor'] for r in good if 'd_angle_sensor' in r])} | {_cell(df)} | "
+                   f"{_cell(dz)} |")
     return "\n".join(out)
 
 
@@ -229,18 +235,12 @@ def critical_table(rows: list[dict], loop: str) -> str:
            f"median |error| (worst)", "",
            "| layout | noise | band | model f [Hz], zeta (band mean) | found | f [%] | zeta |",
            "|---|---|---|---|---|---|---|"]
-    keys = sorted({(r["layout"], r["noise"]) for r in rows if r["loop"] == loop},
-                  key=lambda k: (k[0] != "full state (DMD)", LAYOUTS.index(k[0]) if k[0] in LAYOUTS else -1, k[1]))
-    for layout, noise in keys:
-        for band, lo, hi in BANDS:
-            sel = [r for r in rows if r["loop"] == loop and r["layout"] == layout and r["noise"] == noise
-                   and lo <= r["fraction"] <= hi]
-            good = [r for r in sel if r["crit_found"]]
-            fm = np.mean([r["f_crit_model"] for r in sel])
-            zm = np.mean([r["zeta_crit_model"] for r in sel])
-            out.append(f"| {layout} | {'—' if layout.startswith('full') else f'{100 * noise:.0f} %'} | {band} | "
-                       f"{fm:.0f}, {zm:.3f} | {len(good)}/{len(sel)} | {_cell([r['crit_df_pct'] for r in good])} | "
-                       f"{_cell([r['crit_dzeta'] for r in good])} |")
+    for layout, noise, band, sel in _groups(rows, loop):
+        good = [r for r in sel if r["crit_found"]]
+        fm = np.mean([r["f_crit_model"] for r in sel])
+        zm = np.mean([r["zeta_crit_model"] for r in sel])
+        out.append(f"| {layout} | {noise} | {band} | {fm:.0f}, {zm:.3f} | {len(good)}/{len(sel)} | "
+                   f"{_cell([r['crit_df_pct'] for r in good])} | {_cell([r['crit_dzeta'] for r in good])} |")
     return "\n".join(out)
 
 
